@@ -1,0 +1,26 @@
+"""fesmj: knee movement driven by functional electrical stimulation, in MuJoCo.
+
+The knee of Mohammed et al. (HOSM knee FES paper; ``MODEL.md`` fixes one consistent reading of
+its equations): a fixed thigh, a shank on a knee hinge, a quadriceps over a pulley and a
+straight hamstrings, each a Hill-Huxley contractile element with series spring whose dynamics
+are injected into MuJoCo through its actuator-dynamics callback; and an analytic twin of the
+same equations for validation.
+"""
+
+from fesmj.errors import (FesmjError, InputError, JointRangeExceeded, SimulationDiverged,
+                          SimulationError)
+from fesmj.model import Plant, load_plant, model_path, read_plant_params
+from fesmj.muscle import StimulationCommand
+from fesmj.params import (BODY_PRESETS, Geometry, JointParams, MuscleParams, PlantParams,
+                          RecruitmentShape, ShankBody, StimulationMode, StimulationParams)
+from fesmj.simulate import Backend, KneeState, SimResult, simulate, simulate_adaptive
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FesmjError", "InputError", "JointRangeExceeded", "SimulationDiverged", "SimulationError",
+    "Plant", "load_plant", "model_path", "read_plant_params", "StimulationCommand",
+    "BODY_PRESETS", "Geometry", "JointParams", "MuscleParams", "PlantParams", "RecruitmentShape",
+    "ShankBody", "StimulationMode", "StimulationParams", "Backend", "KneeState", "SimResult",
+    "simulate", "simulate_adaptive", "__version__",
+]

@@ -1,0 +1,97 @@
+"""Injecting the Hill-Huxley contractile dynamics into MuJoCo through ``mjcb_act_dyn``.
+
+MuJoCo's callbacks are process-global. :class:`muscle_callbacks` installs fesmj's actuator
+dynamics only inside a ``with`` block, after the model is compiled (installing Python callbacks
+before compiling can make loading fail, MuJoCo issues #1014 and #1376), bound to one model, and
+restores whatever was installed before in ``finally``, also on exceptions and when nested.
+
+Per muscle actuator ``i`` (layout in ``knee.xml``): ``act[adr] = k_c`` (N/m),
+``act[adr+1] = F_c`` (N), ``ctrl[i] = alpha``, ``userdata[i] = u_ch`` (1/s),
+``actuator_velocity[i] = dL/dt`` (m/s, gear 1 on the tendon). With two activation states MuJoCo
+ignores the callback's return value, so the callback writes both ``act_dot`` entries itself.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import mujoco
+
+from fesmj.errors import FesmjError
+from fesmj.model import MUSCLE_NAMES, Plant, check_muscle_actuators
+from fesmj.muscle import contractile_rates
+
+__all__ = ["muscle_callbacks", "installed_callbacks", "CALLBACK_NAMES"]
+
+#: Every process-global MuJoCo callback; :func:`installed_callbacks` reports them all.
+CALLBACK_NAMES = ("mjcb_passive", "mjcb_control", "mjcb_contactfilter", "mjcb_sensor",
+                  "mjcb_time", "mjcb_act_dyn", "mjcb_act_gain", "mjcb_act_bias")
+
+
+def installed_callbacks() -> dict[str, object]:
+  """The currently installed global MuJoCo callbacks, by name (None where unset)."""
+  return {name: getattr(mujoco, f"get_{name}")() for name in CALLBACK_NAMES}
+
+
+class CallbackBindingError(FesmjError, RuntimeError):
+  """fesmj's callbacks were called for a model they are not bound to."""
+
+
+class muscle_callbacks:  # noqa: N801 - used like a function: ``with muscle_callbacks(plant):``
+  """Context manager installing the muscle dynamics callback for one compiled model.
+
+  Takes a :class:`~fesmj.model.Plant` or a compiled ``MjModel`` with fesmj's two muscle
+  actuators (checked: user dynamics with two states, force = -F_c).
+
+  Calls for another model are passed to the callback that was installed before, if any, so
+  nested contexts for different plants work; with none, they raise
+  :class:`CallbackBindingError` (MuJoCo re-raises it from ``mj_step``).
+  """
+
+  def __init__(self, plant: Plant | mujoco.MjModel):
+    m = plant.model if isinstance(plant, Plant) else plant
+    check_muscle_actuators(m)
+    self._model = m
+    # (act address, F0, K0, K_s, L_c0) per actuator id, read once from the MJCF dynprm slots.
+    self._muscles: dict[int, tuple[int, float, float, float, float]] = {}
+    for name in MUSCLE_NAMES:
+      i = m.actuator(name).id
+      p = m.actuator_dynprm[i]
+      self._muscles[i] = (int(m.actuator_actadr[i]), float(p[0]), float(p[1]), float(p[2]),
+                          float(p[3]))
+    self._previous: Callable | None = None
+    self._active = False
+
+  def _act_dyn(self, m: mujoco.MjModel, d: mujoco.MjData, i: int) -> float:
+    if m is not self._model:
+      if self._previous is not None:
+        return self._previous(m, d, i)
+      raise CallbackBindingError(
+          "fesmj muscle callbacks bound to another model were called; run each model inside "
+          "its own `with muscle_callbacks(plant):` block")
+    adr, max_force, max_stiffness, series_stiffness, contractile_length = self._muscles[i]
+    act = d.act
+    # Python floats: faster than NumPy scalars here, and overflow gives inf, which the
+    # simulation loop reports as divergence with the time and state.
+    stiffness_rate, force_rate = contractile_rates(
+        float(act[adr]), float(act[adr + 1]), float(d.actuator_velocity[i]),
+        float(d.userdata[i]), float(d.ctrl[i]), max_force, max_stiffness, series_stiffness,
+        contractile_length)
+    d.act_dot[adr] = stiffness_rate
+    d.act_dot[adr + 1] = force_rate
+    return 0.0  # ignored by MuJoCo for actuators with more than one state
+
+  def __enter__(self) -> "muscle_callbacks":
+    if self._active:
+      raise RuntimeError("muscle_callbacks is not re-entrant; make a new one")
+    self._previous = mujoco.get_mjcb_act_dyn()
+    mujoco.set_mjcb_act_dyn(self._act_dyn)
+    self._active = True
+    return self
+
+  def __exit__(self, *exc_info) -> None:
+    try:
+      mujoco.set_mjcb_act_dyn(self._previous)
+    finally:
+      self._active = False
+      self._previous = None

@@ -1,0 +1,159 @@
+"""The ``fesmj`` command line: a thin shell over the library.
+
+    fesmj compare [SCENARIO] [--json] [--out DIR] [--preset NAME] [--set KEY=VALUE ...]
+    fesmj list
+
+Errors in the input print one line, ``fesmj: error: ...``, and exit with status 2; a diverging
+simulation prints where it diverged and exits with status 3.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Sequence
+
+from fesmj.errors import FesmjError, InputError, SimulationError
+
+__all__ = ["main"]
+
+
+class _Parser(argparse.ArgumentParser):
+  """An argument parser whose errors are one line, like fesmj's own."""
+
+  def error(self, message: str):  # noqa: D401 - argparse API
+    self.exit(2, f"fesmj: error: {message} (see: {self.prog} --help)\n")
+
+
+def _positive_float(name: str):
+  def parse(text: str) -> float:
+    try:
+      value = float(text)
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a number > 0") from None
+    if not (math.isfinite(value) and value > 0):
+      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a finite number > 0")
+    return value
+  return parse
+
+
+def _build_parser() -> argparse.ArgumentParser:
+  from fesmj.params import PRESET_NAMES
+  from fesmj.scenarios import DEFAULT_SCENARIO, SCENARIOS
+
+  parser = _Parser(prog="fesmj", description="FES-driven knee in MuJoCo, with an analytic twin.")
+  sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+  cmp = sub.add_parser("compare", help="MuJoCo model vs analytic twin on an open-loop scenario",
+                       description="Runs the MJCF model (injected muscles, MuJoCo's integrator), "
+                                   "the analytic twin with the same fixed-step RK4, and the twin "
+                                   "with adaptive solve_ivp, under the same inputs, and prints "
+                                   "their differences.")
+  cmp.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
+                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO})")
+  cmp.add_argument("--preset", default="paper", help=f"body preset: {', '.join(PRESET_NAMES)}")
+  cmp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter, e.g. body.mass_kg=3.2, stim.pulse_width_us=250, "
+                        "scenario.quad_ma=60 (repeatable; see README)")
+  cmp.add_argument("--duration-s", type=_positive_float("--duration-s"), default=None,
+                   help="simulated time in s (default: the scenario's)")
+  cmp.add_argument("--timestep-s", type=_positive_float("--timestep-s"), default=None,
+                   help="physics step in s (default: the MJCF's 1e-4)")
+  cmp.add_argument("--no-adaptive", action="store_true",
+                   help="skip the adaptive solve_ivp reference run")
+  cmp.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+  cmp.add_argument("--out", default=None, metavar="DIR",
+                   help="also write comparison.csv, metrics.json and comparison.png into DIR")
+  cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
+  sub.add_parser("list", help="list body presets and scenarios")
+  return parser
+
+
+def _compare(args) -> int:
+  from fesmj.compare import compare, write_outputs
+  from fesmj.params import parse_override_args
+
+  overrides = parse_override_args(args.overrides)
+  if args.out is not None:
+    _check_out_dir(args.out)
+  result = compare(args.scenario, preset=args.preset, overrides=overrides,
+                   duration_s=args.duration_s, timestep_s=args.timestep_s,
+                   adaptive=not args.no_adaptive)
+  if args.out is not None:
+    write_outputs(result, args.out, plot=not args.no_plots)
+  if args.json:
+    print(json.dumps(result.metrics()))
+    return 0
+  m = result.metrics()
+  from fesmj.scenarios import get_scenario
+  print(f"fesmj compare: {result.scenario} ({get_scenario(result.scenario).description}); "
+        f"preset {result.preset}; {result.duration_s:g} s at {result.timestep_s:g} s, "
+        f"{result.integrator}")
+  print(f"  knee angle {m['angle_range_deg'][0]:.2f} to {m['angle_range_deg'][1]:.2f} deg; "
+        f"peak F_c quadriceps {m['peak_force_n'][0]:.1f} N, hamstrings {m['peak_force_n'][1]:.1f} N")
+  print(f"  MuJoCo vs analytic (both {result.integrator}): max |dtheta| "
+        f"{result.max_angle_diff_deg:.3e} deg, RMS {result.rms_angle_diff_deg:.3e} deg, "
+        f"max rel dF {result.max_force_rel_diff:.3e}")
+  if result.adaptive is not None:
+    print(f"  analytic {result.integrator} vs adaptive DOP853 (rtol 1e-10): max |dtheta| "
+          f"{result.adaptive_max_angle_diff_deg:.3e} deg, max rel dF "
+          f"{result.adaptive_max_force_rel_diff:.3e}")
+  walls = ", ".join(f"{k} {v:.2f} s" for k, v in m["wall_s"].items() if v is not None)
+  print(f"  wall time: {walls}; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}")
+  if args.out is not None:
+    print(f"  wrote {args.out}/comparison.csv, metrics.json"
+          + ("" if args.no_plots else ", comparison.png"))
+  return 0
+
+
+def _check_out_dir(out: str) -> None:
+  """Fails before any simulation if ``--out`` cannot be written."""
+  import os
+  from pathlib import Path
+  path = Path(out)
+  probe = path
+  while not probe.exists():
+    probe = probe.parent
+  if not probe.is_dir() or not os.access(probe, os.W_OK):
+    raise InputError("--out", out, "a folder that exists or can be created, and is writable")
+
+
+def _list() -> int:
+  from fesmj.params import BODY_PRESETS
+  from fesmj.scenarios import DEFAULT_SCENARIO, SCENARIOS
+  print("body presets:")
+  for name, body in BODY_PRESETS.items():
+    print(f"  {name:12s} m = {body.mass_kg:g} kg, I = {body.inertia_kgm2:.4g} kg m^2, "
+          f"com = {body.com_m:.4g} m")
+  print("scenarios:")
+  for name, s in SCENARIOS.items():
+    mark = " (default)" if name == DEFAULT_SCENARIO else ""
+    print(f"  {name:12s} {s.description}; {s.duration_s:g} s{mark}")
+  return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+  """Entry point; returns the exit status (0 ok, 2 bad input, 3 simulation failed)."""
+  parser = _build_parser()
+  try:
+    args = parser.parse_args(argv)
+  except SystemExit as stop:
+    return int(stop.code or 0)
+  try:
+    if args.command == "compare":
+      return _compare(args)
+    return _list()
+  except InputError as err:
+    print(f"fesmj: error: {err}", file=sys.stderr)
+    return 2
+  except SimulationError as err:
+    print(f"fesmj: simulation failed: {err}", file=sys.stderr)
+    return 3
+  except FesmjError as err:
+    print(f"fesmj: error: {err}", file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+  sys.exit(main())

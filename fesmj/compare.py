@@ -1,0 +1,216 @@
+"""MuJoCo model versus analytic twin on an open-loop scenario.
+
+Three runs under the same zero-order-held inputs: the MJCF with injected muscles (MuJoCo's own
+integrator), the analytic twin with the same fixed-step RK4, and the analytic twin with an
+adaptive ``solve_ivp`` (DOP853) as a reference for both.
+
+Metrics (:class:`Comparison`): angle differences in degrees over every recorded step; force
+differences relative to the muscle's peak |F_c| in the run (1 N floor, so a muscle that stays
+off is compared in newtons), the largest of the two muscles.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from fesmj.errors import InputError
+from fesmj.model import load_plant
+from fesmj.params import StimulationParams, split_overrides
+from fesmj.scenarios import DEFAULT_SCENARIO, get_scenario
+from fesmj.simulate import (Backend, SimResult, control_period_steps, open_loop, simulate,
+                             simulate_adaptive)
+
+__all__ = ["Comparison", "compare", "angle_and_force_differences", "write_outputs"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+  """Result of :func:`compare`: metrics plus the three runs."""
+
+  scenario: str
+  preset: str
+  duration_s: float
+  timestep_s: float
+  integrator: str
+  max_angle_diff_deg: float
+  rms_angle_diff_deg: float
+  max_force_rel_diff: float
+  adaptive_max_angle_diff_deg: float
+  adaptive_max_force_rel_diff: float
+  mujoco: SimResult
+  analytic: SimResult
+  adaptive: SimResult | None
+
+  def metrics(self) -> dict[str, Any]:
+    """The metrics as a JSON-ready dict (the ``--json`` object)."""
+    return dict(
+        scenario=self.scenario, preset=self.preset, duration_s=self.duration_s,
+        timestep_s=self.timestep_s, integrator=self.integrator,
+        max_angle_diff_deg=self.max_angle_diff_deg, rms_angle_diff_deg=self.rms_angle_diff_deg,
+        max_force_rel_diff=self.max_force_rel_diff,
+        adaptive_max_angle_diff_deg=_finite_or_none(self.adaptive_max_angle_diff_deg),
+        adaptive_max_force_rel_diff=_finite_or_none(self.adaptive_max_force_rel_diff),
+        angle_range_deg=[float(self.mujoco.angle_deg.min()), float(self.mujoco.angle_deg.max())],
+        peak_force_n=[float(v) for v in self.mujoco.force_n.max(axis=0)],
+        mujoco_warnings=self.mujoco.mujoco_warnings,
+        wall_s=dict(mujoco=self.mujoco.wall_s, analytic=self.analytic.wall_s,
+                    adaptive=self.adaptive.wall_s if self.adaptive else None))
+
+
+def _finite_or_none(value: float) -> float | None:
+  return value if np.isfinite(value) else None
+
+
+def angle_and_force_differences(a: SimResult, b: SimResult) -> tuple[float, float, float]:
+  """(max |d angle| deg, RMS d angle deg, max relative d F_c) between two aligned runs."""
+  if a.time_s.shape != b.time_s.shape or not np.allclose(a.time_s, b.time_s, rtol=0, atol=1e-12):
+    raise ValueError("runs are not recorded at the same times")
+  d_angle = np.degrees(a.angle_rad - b.angle_rad)
+  scale = np.maximum(np.abs(b.force_n).max(axis=0), 1.0)
+  rel_force = np.abs(a.force_n - b.force_n) / scale
+  return (float(np.abs(d_angle).max()), float(np.sqrt(np.mean(d_angle ** 2))),
+          float(rel_force.max()))
+
+
+def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
+            overrides: Mapping[str, Any] | None = None, duration_s: float | None = None,
+            timestep_s: float | None = None, adaptive: bool = True,
+            record_every: int = 1) -> Comparison:
+  """Runs MuJoCo, the fixed-step twin and (optionally) the adaptive twin on a scenario.
+
+  Args:
+    scenario: a name of :data:`fesmj.scenarios.SCENARIOS`.
+    preset: body preset (``paper``, ``winter``).
+    overrides: dotted overrides; ``stim.*`` go to the stimulation, ``scenario.*`` to the
+      scenario, the rest to the plant.
+    duration_s: simulated time (s); default the scenario's.
+    timestep_s: physics step (s); default the MJCF's 1e-4 s.
+    adaptive: also run the adaptive solve_ivp reference.
+    record_every: keep every n-th step in the runs (metrics use the kept steps).
+  """
+  plant_over, stim_over, scen_over = split_overrides(overrides or {})
+  stim = StimulationParams().with_overrides(stim_over)
+  scen = get_scenario(scenario).with_overrides(scen_over).resolved(stim)
+  plant = load_plant(preset, plant_over, timestep_s=timestep_s)
+  duration = scen.duration_s if duration_s is None else duration_s
+  source = open_loop(scen.command)
+  kwargs = dict(duration_s=duration, record_every=record_every,
+                control_period_steps=control_period_steps(scen.control_period_s,
+                                                          plant.timestep_s))
+  mj = simulate(plant, stim, source, backend=Backend.MUJOCO, **kwargs)
+  an = simulate(plant, stim, source, backend=Backend.ANALYTIC, **kwargs)
+  max_a, rms_a, max_f = angle_and_force_differences(mj, an)
+  ad = None
+  ad_a = ad_f = float("nan")
+  if adaptive:
+    ad = simulate_adaptive(plant, stim, scen.command, **kwargs)
+    ad_a, _, ad_f = angle_and_force_differences(an, ad)
+  return Comparison(scenario=scen.name, preset=preset, duration_s=float(mj.time_s[-1]),
+                    timestep_s=plant.timestep_s, integrator=plant.integrator,
+                    max_angle_diff_deg=max_a, rms_angle_diff_deg=rms_a, max_force_rel_diff=max_f,
+                    adaptive_max_angle_diff_deg=ad_a, adaptive_max_force_rel_diff=ad_f,
+                    mujoco=mj, analytic=an, adaptive=ad)
+
+
+def _atomic_write(path: Path, write) -> None:
+  """Writes through a temporary file in the same folder, then renames: never a half file."""
+  fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
+  try:
+    with os.fdopen(fd, "wb") as f:
+      write(f)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
+    os.replace(tmp, path)
+  except BaseException:
+    if os.path.exists(tmp):
+      os.unlink(tmp)
+    raise
+
+
+def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s: float = 1e-3,
+                  plot: bool = True) -> list[Path]:
+  """Writes ``comparison.csv``, ``metrics.json`` and ``comparison.png`` into ``out_dir``.
+
+  The CSV keeps one row per ``csv_every_s`` (default 1 ms). Columns: ``time_s``,
+  ``angle_mujoco_deg``, ``angle_analytic_deg``, ``angle_adaptive_deg``, ``force_q_mujoco_n``,
+  ``force_q_analytic_n``, ``force_h_mujoco_n``, ``force_h_analytic_n``, ``current_q_ma``,
+  ``current_h_ma``, ``alpha_q``, ``alpha_h``.
+  """
+  out = Path(out_dir)
+  try:
+    out.mkdir(parents=True, exist_ok=True)
+  except OSError as err:
+    raise InputError("--out", str(out), f"a folder that can be created ({err.strerror})") from None
+  if not os.access(out, os.W_OK):
+    raise InputError("--out", str(out), "a writable folder")
+  mj, an, ad = result.mujoco, result.analytic, result.adaptive
+  stride = max(1, int(round(csv_every_s / (mj.time_s[1] - mj.time_s[0]))))
+  rows = slice(None, None, stride)
+  columns = {
+      "time_s": mj.time_s[rows], "angle_mujoco_deg": mj.angle_deg[rows],
+      "angle_analytic_deg": an.angle_deg[rows],
+      "angle_adaptive_deg": ad.angle_deg[rows] if ad else np.full_like(mj.time_s[rows], np.nan),
+      "force_q_mujoco_n": mj.force_n[rows, 0], "force_q_analytic_n": an.force_n[rows, 0],
+      "force_h_mujoco_n": mj.force_n[rows, 1], "force_h_analytic_n": an.force_n[rows, 1],
+      "current_q_ma": mj.current_ma[rows, 0], "current_h_ma": mj.current_ma[rows, 1],
+      "alpha_q": mj.alpha[rows, 0], "alpha_h": mj.alpha[rows, 1],
+  }
+
+  def write_csv(f):
+    import io
+    text = io.StringIO()
+    writer = csv.writer(text)
+    writer.writerow(columns)
+    for row in zip(*columns.values()):
+      writer.writerow([f"{v:.12g}" for v in row])
+    f.write(text.getvalue().encode())
+
+  written = []
+  path = out / "comparison.csv"
+  _atomic_write(path, write_csv)
+  written.append(path)
+  path = out / "metrics.json"
+  _atomic_write(path, lambda f: f.write(json.dumps(result.metrics(), indent=2).encode()))
+  written.append(path)
+  if plot:
+    path = out / "comparison.png"
+    _atomic_write(path, lambda f: _plot(result, f))
+    written.append(path)
+  return written
+
+
+def _plot(result: Comparison, f) -> None:
+  import matplotlib
+  matplotlib.use("Agg")
+  from matplotlib.figure import Figure
+
+  mj, an = result.mujoco, result.analytic
+  fig = Figure(figsize=(8, 8), layout="constrained")
+  ax = fig.subplots(4, 1, sharex=True)
+  ax[0].plot(mj.time_s, mj.angle_deg, lw=2.5, color="0.7", label="MuJoCo")
+  ax[0].plot(an.time_s, an.angle_deg, lw=1, ls="--", color="C0", label="analytic (RK4)")
+  ax[0].set_ylabel("knee flexion (deg)")
+  ax[0].legend(loc="best")
+  ax[1].plot(mj.time_s, mj.angle_deg - an.angle_deg, lw=0.6, color="C3")
+  ax[1].set_ylabel("MuJoCo − analytic (deg)")
+  for j, (name, c) in enumerate((("quadriceps", "C1"), ("hamstrings", "C2"))):
+    ax[2].plot(mj.time_s, mj.force_n[:, j], lw=2.5, color=c, alpha=0.4, label=f"{name} MuJoCo")
+    ax[2].plot(an.time_s, an.force_n[:, j], lw=1, ls="--", color=c, label=f"{name} analytic")
+    ax[3].plot(mj.time_s, mj.current_ma[:, j], color=c, label=name)
+  ax[2].set_ylabel("F_c (N)")
+  ax[2].legend(loc="best", fontsize=8)
+  ax[3].set_ylabel("current (mA)")
+  ax[3].set_xlabel("time (s)")
+  ax[3].legend(loc="best", fontsize=8)
+  fig.suptitle(f"{result.scenario}, preset {result.preset}: max |Δθ| = "
+               f"{result.max_angle_diff_deg:.2e} deg, max rel ΔF = {result.max_force_rel_diff:.2e}")
+  fig.savefig(f, format="png", dpi=110)

@@ -1,0 +1,228 @@
+"""Loading the MJCF knee, applying parameter records by name, and reading them back.
+
+The MJCF (``models/knee/knee.xml``) owns the geometry, the paper body set, the damping and the
+muscle constants. :func:`read_plant_params` reads a compiled model by name into a
+:class:`~fesmj.params.PlantParams`; :func:`load_plant` applies a preset and overrides through
+``mujoco.MjSpec`` by name, compiles, and checks that reading back gives what was asked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+import mujoco
+import numpy as np
+
+from fesmj.errors import InputError
+from fesmj.params import (BODY_PRESETS, DYNPRM_SLOTS, Geometry, JointParams, MuscleParams,
+                          PlantParams, ShankBody)
+
+__all__ = ["Plant", "models_dir", "model_path", "load_plant", "read_plant_params",
+           "MUSCLE_NAMES", "JOINT_NAME"]
+
+#: Actuator (and tendon) names of the two muscles, in the order fesmj uses everywhere.
+MUSCLE_NAMES = ("quadriceps", "hamstrings")
+JOINT_NAME = "knee"
+_MODEL_FOLDER = "knee"
+
+
+def models_dir() -> Path:
+  """The folder holding the MJCF models: inside the installed package, else the source tree."""
+  installed = Path(str(resources.files("fesmj"))) / "models"
+  if installed.is_dir():
+    return installed
+  source_tree = Path(__file__).resolve().parent.parent / "models"
+  if source_tree.is_dir():
+    return source_tree
+  raise FileNotFoundError(f"fesmj models not found in {installed} nor {source_tree}; "
+                          "reinstall fesmj (pip install .)")
+
+
+def model_path(scene: bool = False) -> Path:
+  """Path of the plant XML, or of the scene XML (floor, lights, cameras) when ``scene``."""
+  return models_dir() / _MODEL_FOLDER / ("scene.xml" if scene else "knee.xml")
+
+
+@dataclasses.dataclass(frozen=True)
+class Plant:
+  """A compiled knee model and the parameters it was built from.
+
+  Attributes:
+    model: the compiled ``mujoco.MjModel``.
+    params: its parameters as read back from the model by name.
+    preset: the body preset name it started from.
+    qpos_adr, dof_adr: addresses of the knee joint in ``qpos`` and ``qvel``.
+    actuator_ids: actuator ids of (quadriceps, hamstrings).
+    act_adr: first ``act`` address of each muscle; ``act[adr] = k_c``, ``act[adr+1] = F_c``.
+  """
+
+  model: mujoco.MjModel
+  params: PlantParams
+  preset: str
+  qpos_adr: int
+  dof_adr: int
+  actuator_ids: tuple[int, int]
+  act_adr: tuple[int, int]
+
+  @property
+  def timestep_s(self) -> float:
+    return float(self.model.opt.timestep)
+
+  @property
+  def integrator(self) -> str:
+    return mujoco.mjtIntegrator(self.model.opt.integrator).name.removeprefix("mjINT_")
+
+
+def _radial_distance(d: mujoco.MjData, point: np.ndarray, anchor: np.ndarray,
+                     axis: np.ndarray) -> float:
+  """Distance of ``point`` from the joint axis line (m)."""
+  v = point - anchor
+  return float(np.linalg.norm(v - np.dot(v, axis) * axis))
+
+
+def read_plant_params(model: mujoco.MjModel) -> PlantParams:
+  """Reads the plant parameters from a compiled model, every value by name.
+
+  Lengths are measured in the reference configuration from the knee axis; the inertia about the
+  knee axis is the joint-space inertia M (one degree of freedom, less armature).
+  """
+  d = mujoco.MjData(model)
+  d.qpos[:] = model.qpos0
+  mujoco.mj_forward(model, d)
+  joint = model.joint(JOINT_NAME)
+  jid, dof = joint.id, int(joint.dofadr[0])
+  anchor, axis = d.xanchor[jid].copy(), d.xaxis[jid].copy()
+
+  def site_distance(name: str) -> float:
+    return _radial_distance(d, d.site(name).xpos, anchor, axis)
+
+  thigh_q, thigh_h = site_distance("quadriceps_origin"), site_distance("hamstrings_origin")
+  if not math.isclose(thigh_q, thigh_h, rel_tol=1e-9):
+    raise InputError("MJCF site hamstrings_origin", thigh_h,
+                     f"the same distance from the knee as quadriceps_origin ({thigh_q:g} m): "
+                     "the paper has one thigh length L0")
+  geometry = Geometry(thigh_length_m=thigh_q,
+                      quadriceps_insertion_m=site_distance("quadriceps_insertion"),
+                      hamstrings_insertion_m=site_distance("hamstrings_insertion"),
+                      pulley_radius_m=float(model.geom("knee_pulley").size[0]))
+  shank = model.body("shank")
+  full_m = np.zeros((model.nv, model.nv))
+  mujoco.mj_fullM(model, d, full_m)
+  body = ShankBody(mass_kg=float(shank.mass[0]),
+                   inertia_kgm2=float(full_m[dof, dof] - model.dof_armature[dof]),
+                   com_m=_radial_distance(d, d.xipos[shank.id], anchor, axis))
+  gravity = model.opt.gravity
+  if abs(gravity[0]) > 0 or abs(gravity[1]) > 0:
+    raise InputError("MJCF option gravity", tuple(gravity), "vertical gravity (0 0 -g)")
+  lo, hi = np.degrees(model.jnt_range[jid])
+  muscles = [MuscleParams.from_dynprm(model.actuator(n).dynprm) for n in MUSCLE_NAMES]
+  return PlantParams(geometry=geometry, body=body,
+                     joint=JointParams(damping_nms=float(model.dof_damping[dof]),
+                                       range_min_deg=float(lo), range_max_deg=float(hi)),
+                     quadriceps=muscles[0], hamstrings=muscles[1],
+                     gravity_m_s2=float(-gravity[2]))
+
+
+def _set_radial(site: Any, distance: float) -> None:
+  """Moves an MjSpec site along its direction from the knee (in x-z) to ``distance`` (m)."""
+  x, y, z = (float(c) for c in site.pos)
+  norm = math.hypot(x, z)
+  site.pos = [x / norm * distance, y, z / norm * distance]
+
+
+def _apply_params(spec: mujoco.MjSpec, params: PlantParams) -> None:
+  """Writes every field of ``params`` into the spec, by name."""
+  g = params.geometry
+  _set_radial(spec.site("quadriceps_origin"), g.thigh_length_m)
+  _set_radial(spec.site("hamstrings_origin"), g.thigh_length_m)
+  _set_radial(spec.site("quadriceps_insertion"), g.quadriceps_insertion_m)
+  _set_radial(spec.site("hamstrings_insertion"), g.hamstrings_insertion_m)
+  pulley = spec.geom("knee_pulley")
+  pulley.size = [g.pulley_radius_m, pulley.size[1], pulley.size[2]]
+  # The side site sits in front of the pulley at twice its radius (see knee.xml).
+  _set_radial(spec.site("patella_side"), 2.0 * g.pulley_radius_m)
+
+  shank = spec.body("shank")
+  b = params.body
+  i_com = b.inertia_com_kgm2
+  # Axial inertia (about the shank's long axis z) does not enter a hinge about y; keep the
+  # MJCF's value within the triangle inequality of a rigid body.
+  axial = min(float(shank.inertia[2]), 2.0 * i_com)
+  shank.mass = b.mass_kg
+  shank.ipos = [0.0, 0.0, -b.com_m]
+  shank.inertia = [i_com, i_com, axial]
+
+  joint = spec.joint(JOINT_NAME)
+  joint.damping = [params.joint.damping_nms, *list(joint.damping)[1:]]
+  lo, hi = params.joint.range_min_deg, params.joint.range_max_deg
+  # The spec keeps the MJCF's angle unit (knee.xml: compiler angle="degree").
+  joint.range = [lo, hi] if spec.compiler.degree else [math.radians(lo), math.radians(hi)]
+  spec.option.gravity = [0.0, 0.0, -params.gravity_m_s2]
+  for name, muscle in zip(MUSCLE_NAMES, (params.quadriceps, params.hamstrings)):
+    spec.actuator(name).dynprm = muscle.to_dynprm()
+
+
+def check_muscle_actuators(model: mujoco.MjModel) -> None:
+  """Refuses a model whose muscle actuators fesmj's callbacks would drive wrongly."""
+  for name in MUSCLE_NAMES:
+    a = model.actuator(name)
+    i = a.id
+    fix = (f'<general name="{name}" class="muscle" tendon="{name}" .../> with the knee.xml '
+           'default class "muscle" (dyntype="user" actdim="2" gaintype="fixed" gainprm="-1" '
+           'biastype="none")')
+    if model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_USER or model.actuator_actnum[i] != 2:
+      raise InputError(f"MJCF actuator {name}", "dyntype/actdim", f"user dynamics with 2 states: {fix}")
+    # A gaintype "user" without a gain callback would silently mean gain 1 (a pushing muscle).
+    if (model.actuator_gaintype[i] != mujoco.mjtGain.mjGAIN_FIXED or a.gainprm[0] != -1.0
+        or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE):
+      raise InputError(f"MJCF actuator {name}", "gain/bias", f"force = -F_c: {fix}")
+    if model.actuator_trntype[i] != mujoco.mjtTrn.mjTRN_TENDON or a.gear[0] != 1.0:
+      raise InputError(f"MJCF actuator {name}", "transmission", f"the tendon {name} with gear 1")
+
+
+def load_plant(preset: str = "paper", overrides: Mapping[str, Any] | None = None, *,
+               scene: bool = False, timestep_s: float | None = None) -> Plant:
+  """Compiles the knee for a body preset with dotted plant overrides applied.
+
+  Args:
+    preset: a name of :data:`fesmj.params.BODY_PRESETS` (``paper`` or ``winter``).
+    overrides: dotted plant overrides, e.g. ``{"body.mass_kg": 3.2, "joint.damping_nms": 0}``.
+    scene: compile the scene (floor, lights, cameras) instead of the bare plant.
+    timestep_s: physics step (s); default the MJCF's 1e-4 s (paper section IV).
+
+  Raises:
+    InputError: unknown preset, malformed or out-of-range override.
+  """
+  if preset not in BODY_PRESETS:
+    raise InputError("preset", preset, f"one of {', '.join(BODY_PRESETS)}")
+  spec = mujoco.MjSpec.from_file(str(model_path(scene)))
+  base = dataclasses.replace(read_plant_params(spec.compile()), body=BODY_PRESETS[preset])
+  params = base.with_overrides(overrides or {})
+  _apply_params(spec, params)
+  if timestep_s is not None:
+    if not (isinstance(timestep_s, (int, float)) and math.isfinite(timestep_s) and timestep_s > 0):
+      raise InputError("timestep_s", timestep_s, "a finite step > 0 s")
+    spec.option.timestep = float(timestep_s)
+  model = spec.compile()
+  check_muscle_actuators(model)
+  read_back = read_plant_params(model)
+  _assert_same(params, read_back)
+  joint = model.joint(JOINT_NAME)
+  ids = tuple(model.actuator(n).id for n in MUSCLE_NAMES)
+  return Plant(model=model, params=read_back, preset=preset, qpos_adr=int(joint.qposadr[0]),
+               dof_adr=int(joint.dofadr[0]), actuator_ids=ids,
+               act_adr=tuple(int(model.actuator_actadr[i]) for i in ids))
+
+
+def _assert_same(asked: Any, got: Any, path: str = "") -> None:
+  """Self-check of the name mapping: what was written must read back (relative 1e-9)."""
+  for f in dataclasses.fields(asked):
+    a, b = getattr(asked, f.name), getattr(got, f.name)
+    if dataclasses.is_dataclass(a):
+      _assert_same(a, b, f"{path}{f.name}.")
+    elif not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+      raise AssertionError(f"{path}{f.name}: wrote {a!r} into the MJCF but read back {b!r}")

@@ -1,0 +1,131 @@
+"""Open-loop stimulation scenarios for checking the MuJoCo model against the analytic twin.
+
+A scenario is a set of current segments per muscle: each segment ramps linearly from
+``level_start`` to ``level_end`` (fractions of the muscle's amplitude) over ``[t_start, t_end)``;
+outside every segment the muscle is off. Amplitudes are chosen so that the paper body stays
+well inside the 0-150 deg range (the analytic twin has no joint-limit model): with the default
+recruitment (20 mA threshold, 150 mA saturation at 300 us), 50 mA on the quadriceps holds the
+paper shank near 45 deg and 32 mA on the hamstrings near 125 deg.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+from fesmj.errors import InputError
+from fesmj.muscle import StimulationCommand
+from fesmj.params import StimulationParams
+
+__all__ = ["Segment", "OpenLoopScenario", "SCENARIOS", "DEFAULT_SCENARIO", "get_scenario"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Segment:
+  """One stimulation segment of one muscle (``"q"`` or ``"h"``); times in s, levels in [0, 1]."""
+
+  muscle: str
+  t_start: float
+  t_end: float
+  level_start: float = 1.0
+  level_end: float = 1.0
+
+  def level(self, t: float) -> float:
+    if not self.t_start <= t < self.t_end:
+      return 0.0
+    frac = (t - self.t_start) / (self.t_end - self.t_start)
+    return self.level_start + (self.level_end - self.level_start) * frac
+
+
+@dataclasses.dataclass(frozen=True)
+class OpenLoopScenario:
+  """A named open-loop stimulation pattern.
+
+  Attributes:
+    name, description: identification.
+    duration_s: default simulated time (s).
+    quad_ma, ham_ma: current amplitudes of quadriceps and hamstrings (mA).
+    segments: the current segments.
+    pulse_width_us: pulse width of every command (us); None takes the stimulation default
+      (``stim.pulse_width_us``) through :meth:`resolved`.
+    control_period_s: how often the stimulator takes a new command (s); the command is held
+      in between. 1 ms: a stimulator updated at 1 kHz, a multiple of the 1e-4 s step.
+  """
+
+  name: str
+  description: str
+  duration_s: float
+  quad_ma: float
+  ham_ma: float
+  segments: tuple[Segment, ...]
+  pulse_width_us: float | None = None
+  control_period_s: float = 1e-3
+
+  def command(self, t: float) -> StimulationCommand:
+    """The stimulation command at time ``t`` (s)."""
+    q = sum(s.level(t) for s in self.segments if s.muscle == "q")
+    h = sum(s.level(t) for s in self.segments if s.muscle == "h")
+    return StimulationCommand(current_q_ma=q * self.quad_ma, current_h_ma=h * self.ham_ma,
+                              pulse_width_us=self.pulse_width_us)
+
+  def resolved(self, stim: StimulationParams) -> "OpenLoopScenario":
+    """This scenario with its pulse width filled in from ``stim`` where unset, then checked."""
+    scen = self
+    if scen.pulse_width_us is None:
+      scen = dataclasses.replace(scen, pulse_width_us=stim.pulse_width_us)
+    scen.check(stim)
+    return scen
+
+  def check(self, stim: StimulationParams) -> None:
+    """Raises :class:`InputError` if an amplitude exceeds the stimulator or PW <= 0."""
+    for name in ("quad_ma", "ham_ma"):
+      value = getattr(self, name)
+      if not (isinstance(value, (int, float)) and 0.0 <= value <= stim.max_current_ma):
+        raise InputError(f"scenario.{name}", value,
+                         f"0 <= I <= stim.max_current_ma = {stim.max_current_ma:g} mA")
+    pw = self.pulse_width_us
+    if not (isinstance(pw, (int, float)) and pw > 0.0 and pw == pw):
+      raise InputError("scenario.pulse_width_us", pw, "a pulse width > 0 us")
+
+  def with_overrides(self, overrides: Mapping[str, Any]) -> "OpenLoopScenario":
+    """A copy with ``quad_ma``, ``ham_ma``, ``pulse_width_us`` or ``duration_s`` changed."""
+    allowed = ("quad_ma", "ham_ma", "pulse_width_us", "duration_s")
+    changes = {}
+    for key, raw in overrides.items():
+      if key not in allowed:
+        raise InputError(f"scenario.{key}", raw, f"one of scenario.{', scenario.'.join(allowed)}")
+      try:
+        value = float(raw)
+      except (TypeError, ValueError):
+        raise InputError(f"scenario.{key}", raw, "a number") from None
+      if value != value:
+        raise InputError(f"scenario.{key}", raw, "a number, not NaN")
+      changes[key] = value
+    return dataclasses.replace(self, **changes)
+
+
+SCENARIOS: dict[str, OpenLoopScenario] = {s.name: s for s in (
+    OpenLoopScenario(
+        name="alternating",
+        description="quadriceps 0.5-1.5 s, hamstrings 2.0-3.0 s, quadriceps 3.5-4.5 s",
+        duration_s=5.0, quad_ma=50.0, ham_ma=32.0,
+        segments=(Segment("q", 0.5, 1.5), Segment("h", 2.0, 3.0), Segment("q", 3.5, 4.5))),
+    OpenLoopScenario(
+        name="quad_burst",
+        description="one quadriceps burst 0.5-2.5 s, then relaxation",
+        duration_s=5.0, quad_ma=50.0, ham_ma=0.0, segments=(Segment("q", 0.5, 2.5),)),
+    OpenLoopScenario(
+        name="ramp",
+        description="quadriceps current ramp 0 to 60 mA over 0.5-4.5 s, then off",
+        duration_s=5.0, quad_ma=60.0, ham_ma=0.0,
+        segments=(Segment("q", 0.5, 4.5, level_start=0.0, level_end=1.0),)),
+)}
+DEFAULT_SCENARIO = "alternating"
+
+
+def get_scenario(name: str) -> OpenLoopScenario:
+  """The scenario called ``name``; :class:`InputError` listing the names otherwise."""
+  try:
+    return SCENARIOS[name]
+  except KeyError:
+    raise InputError("scenario", name, f"one of {', '.join(SCENARIOS)}") from None

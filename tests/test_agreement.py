@@ -1,0 +1,82 @@
+"""The MuJoCo model against the analytic twin, and both against an adaptive reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+import fesmj
+from fesmj.compare import angle_and_force_differences, compare
+from fesmj.scenarios import SCENARIOS, get_scenario
+from fesmj.simulate import open_loop
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+def test_mujoco_agrees_with_the_analytic_twin_over_5s_at_the_paper_step(scenario):
+  c = compare(scenario, duration_s=5.0)
+  assert c.timestep_s == 1e-4 and c.integrator == "RK4" and c.duration_s == 5.0
+  assert c.max_angle_diff_deg <= 0.01
+  assert c.max_force_rel_diff <= 1e-4
+  assert c.mujoco.mujoco_warnings == {}
+  # The scenario must exercise the model: the knee moves, the muscles pull.
+  assert np.ptp(c.mujoco.angle_deg) > 20.0
+  assert c.mujoco.force_n[:, 0].max() > 100.0
+  # The adaptive DOP853 reference (rtol = atol = 1e-10) agrees with the fixed-step twin.
+  assert c.adaptive_max_angle_diff_deg <= math.degrees(1e-7)
+  assert c.adaptive_max_force_rel_diff <= 1e-6
+
+
+def test_alternating_scenario_uses_both_muscles():
+  c = compare("alternating", duration_s=5.0, adaptive=False, record_every=10)
+  assert c.mujoco.force_n[:, 1].max() > 30.0 and c.mujoco.force_n[:, 0].max() > 100.0
+  assert c.mujoco.angle_deg.max() > 120.0 and c.mujoco.angle_deg.min() < 50.0
+  assert c.max_angle_diff_deg <= 0.01 and c.max_force_rel_diff <= 1e-4
+
+
+@pytest.mark.parametrize("overrides", [{"stim.mode": "pulse_train"},
+                                       {"stim.recruitment": "smoothstep"}])
+def test_agreement_holds_for_other_stimulation_modes(overrides):
+  c = compare("alternating", overrides=overrides, duration_s=2.5, adaptive=False)
+  assert c.max_angle_diff_deg <= 0.01 and c.max_force_rel_diff <= 1e-4
+
+
+def test_agreement_holds_for_the_winter_body():
+  c = compare("alternating", preset="winter", duration_s=2.5, adaptive=False)
+  assert c.max_angle_diff_deg <= 0.01 and c.max_force_rel_diff <= 1e-4
+
+
+def test_adaptive_reference_error_shrinks_with_its_tolerance(paper_plant, stim):
+  scen = get_scenario("quad_burst").resolved(stim)
+  fixed = fesmj.simulate(paper_plant, stim, open_loop(scen.command), duration_s=2.0,
+                         backend="analytic", control_period_steps=10)
+  errors = []
+  for tol in (1e-5, 1e-7, 1e-9):
+    ad = fesmj.simulate_adaptive(paper_plant, stim, scen.command, duration_s=2.0,
+                                 control_period_steps=10, rtol=tol, atol=tol)
+    errors.append(angle_and_force_differences(ad, fixed)[0])
+  assert errors[0] > errors[1] > errors[2]
+  assert errors[2] < 1e-5  # deg
+
+
+def test_fixed_step_paths_converge_at_fourth_order(stim):
+  """Both fixed-step paths against a fine reference: error ratio near 2^4 = 16 per halving.
+
+  The command is sampled every 4 ms at every step size, so all runs see the same input.
+  """
+  scen = get_scenario("quad_burst").resolved(stim)
+  period = 4e-3
+  steps = (4e-3, 2e-3, 1e-3, 1.25e-4)
+  angles = {}
+  for h in steps:
+    plant = fesmj.load_plant("paper", timestep_s=h)
+    for backend in ("mujoco", "analytic"):
+      r = fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=1.5, backend=backend,
+                         control_period_steps=int(round(period / h)),
+                         record_every=int(round(period / h)))
+      angles[backend, h] = r.angle_rad
+  for backend in ("mujoco", "analytic"):
+    ref = angles[backend, steps[-1]]
+    e = [np.abs(angles[backend, h] - ref).max() for h in steps[:-1]]
+    assert e[0] / e[1] > 12 and e[1] / e[2] > 12, (backend, e)
+    assert e[2] < 1e-9

@@ -1,0 +1,67 @@
+"""The command line, called through main(argv) with short runs into temporary folders."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fesmj.cli import main
+
+
+def test_compare_json_prints_the_metrics_object(capsys):
+  assert main(["compare", "quad_burst", "--duration-s", "1.5", "--json"]) == 0
+  out = capsys.readouterr().out.strip().splitlines()
+  assert len(out) == 1
+  metrics = json.loads(out[0])
+  for key in ("max_angle_diff_deg", "rms_angle_diff_deg", "max_force_rel_diff"):
+    assert isinstance(metrics[key], float)
+  assert metrics["max_angle_diff_deg"] <= 0.01 and metrics["max_force_rel_diff"] <= 1e-4
+  assert metrics["rms_angle_diff_deg"] <= metrics["max_angle_diff_deg"]
+  assert metrics["adaptive_max_angle_diff_deg"] < 1e-5
+  assert metrics["scenario"] == "quad_burst" and metrics["duration_s"] == 1.5
+  assert metrics["mujoco_warnings"] == {}
+
+
+def test_compare_out_writes_plot_and_time_series(tmp_path, capsys):
+  out = tmp_path / "run" / "cmp"
+  assert main(["compare", "--duration-s", "2.5", "--no-adaptive", "--out", str(out),
+               "--set", "scenario.ham_ma=30", "--preset", "winter"]) == 0
+  text = capsys.readouterr().out
+  assert "MuJoCo vs analytic" in text and "max |dtheta|" in text
+  assert sorted(p.name for p in out.iterdir()) == ["comparison.csv", "comparison.png",
+                                                   "metrics.json"]
+  with open(out / "comparison.csv") as f:
+    rows = list(csv.DictReader(f))
+  assert len(rows) == 2501  # one row per ms, both ends
+  assert float(rows[-1]["time_s"]) == pytest.approx(2.5)
+  worst = max(abs(float(r["angle_mujoco_deg"]) - float(r["angle_analytic_deg"])) for r in rows)
+  assert worst <= 0.01
+  assert max(float(r["current_h_ma"]) for r in rows) == 30.0
+  assert (out / "comparison.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+  metrics = json.loads((out / "metrics.json").read_text())
+  assert metrics["preset"] == "winter" and metrics["adaptive_max_angle_diff_deg"] is None
+  assert oct((out / "metrics.json").stat().st_mode & 0o777) != oct(0o600)
+  assert not [p for p in out.iterdir() if p.name.endswith(".part")]
+
+
+def test_list_names_presets_and_scenarios(capsys):
+  assert main(["list"]) == 0
+  text = capsys.readouterr().out
+  for name in ("paper", "winter", "alternating", "quad_burst", "ramp"):
+    assert name in text
+
+
+def test_module_entry_point_runs_from_another_directory(tmp_path):
+  env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+  out = subprocess.run([sys.executable, "-m", "fesmj", "compare", "ramp", "--duration-s", "0.3",
+                        "--no-adaptive", "--json"], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, check=True)
+  assert json.loads(out.stdout)["max_angle_diff_deg"] <= 0.01
+  bad = subprocess.run([sys.executable, "-m", "fesmj", "compare", "--set", "body.mass_kg=-2"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True)
+  assert bad.returncode == 2 and "Traceback" not in bad.stderr
+  assert bad.stderr.strip() == ("fesmj: error: body.mass_kg=-2.0 is not allowed: a finite number "
+                                "> 0 (kg)")

@@ -1,0 +1,112 @@
+"""The MJCF model: names, presets by name, packaging, zero MuJoCo warnings."""
+
+import math
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+import fesmj
+from fesmj.muscle import StimulationCommand
+from fesmj.params import BODY_PRESETS, ShankBody, winter_segment_ratios
+from fesmj.simulate import open_loop
+
+
+def test_every_element_is_named_and_found_by_name():
+  m = mujoco.MjModel.from_xml_path(str(fesmj.model_path()))
+  for obj, names in [
+      (m.body, ["thigh", "shank"]), (m.joint, ["knee"]),
+      (m.site, ["quadriceps_origin", "quadriceps_insertion", "hamstrings_origin",
+                "hamstrings_insertion", "patella_side"]),
+      (m.geom, ["thigh", "shank", "knee_pulley", "foot", "femoral_condyle"]),
+      (m.tendon, ["quadriceps", "hamstrings"]), (m.actuator, ["quadriceps", "hamstrings"])]:
+    for name in names:
+      assert obj(name).name == name
+  for kind, count in [(mujoco.mjtObj.mjOBJ_GEOM, m.ngeom), (mujoco.mjtObj.mjOBJ_SITE, m.nsite),
+                      (mujoco.mjtObj.mjOBJ_TENDON, m.ntendon),
+                      (mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu), (mujoco.mjtObj.mjOBJ_JOINT, m.njnt)]:
+    assert all(mujoco.mj_id2name(m, kind, i) for i in range(count))
+
+
+def test_mjcf_holds_the_paper_preset_and_paper_values():
+  p = fesmj.read_plant_params(mujoco.MjModel.from_xml_path(str(fesmj.model_path())))
+  paper = BODY_PRESETS["paper"]
+  assert p.body.mass_kg == pytest.approx(3.5)
+  assert p.body.inertia_kgm2 == pytest.approx(0.0476, rel=1e-6)
+  assert p.body.com_m == pytest.approx(paper.com_m, rel=1e-6)
+  assert (p.geometry.thigh_length_m, p.geometry.quadriceps_insertion_m,
+          p.geometry.hamstrings_insertion_m, p.geometry.pulley_radius_m) == pytest.approx(
+              (0.50, 0.04, 0.05, 0.01), rel=1e-9)
+  assert p.joint.damping_nms == 0.5 and p.gravity_m_s2 == pytest.approx(9.8)
+  assert (p.joint.range_min_deg, p.joint.range_max_deg) == pytest.approx((0.0, 150.0))
+  assert p.quadriceps.series_stiffness_n_per_m == 1e4 == p.hamstrings.series_stiffness_n_per_m
+  assert (p.quadriceps.contractile_length_m, p.hamstrings.contractile_length_m) == (0.41, 0.38)
+  assert (p.quadriceps.series_length_m, p.hamstrings.series_length_m) == (0.08, 0.10)
+
+
+def test_winter_ratios_and_presets_follow_model_md():
+  w = winter_segment_ratios("Foot leg")
+  assert (w["cm_prox"], w["rg_prox"]) == (0.606, 0.735)
+  # MODEL.md section 3: the paper's m and I give beta L1 ~ 0.096 m and L1 ~ 0.159 m.
+  assert BODY_PRESETS["paper"].com_m == pytest.approx(0.096, abs=5e-4)
+  assert BODY_PRESETS["paper"].com_m <= math.sqrt(0.0476 / 3.5)
+  winter = BODY_PRESETS["winter"]
+  assert winter.com_m == pytest.approx(0.606 * 0.42)
+  assert winter.inertia_kgm2 == pytest.approx(0.334, abs=1e-3)
+
+
+def test_presets_and_overrides_reach_the_compiled_model_by_name():
+  plant = fesmj.load_plant("winter", {"joint.damping_nms": "0.8", "quadriceps.max_force_n": 1200,
+                                      "gravity_m_s2": 9.81})
+  m = plant.model
+  assert plant.params.body.inertia_kgm2 == pytest.approx(BODY_PRESETS["winter"].inertia_kgm2)
+  assert m.dof_damping[0] == 0.8
+  assert m.actuator("quadriceps").dynprm[0] == 1200.0
+  assert m.opt.gravity[2] == -9.81
+  assert m.body("shank").mass[0] == 3.5
+  assert m.body("shank").ipos[2] == pytest.approx(-BODY_PRESETS["winter"].com_m)
+
+
+def test_scene_compiles_with_cameras_and_the_same_plant():
+  scene = fesmj.load_plant("paper", scene=True)
+  plant = fesmj.load_plant("paper")
+  assert scene.model.camera("side").id >= 0
+  assert scene.params == plant.params
+
+
+def test_model_steps_under_varied_controls_with_zero_mujoco_warnings(paper_plant, stim):
+  rng = np.random.default_rng(7)
+  currents = rng.uniform(0.0, 200.0, size=(40, 2)) * (rng.random((40, 2)) < 0.6)
+  pws = rng.uniform(100.0, 500.0, size=40)
+
+  def command(t):
+    k = min(int(t / 0.05), 39)
+    return StimulationCommand(currents[k, 0], currents[k, 1], pws[k])
+
+  result = fesmj.simulate(paper_plant, stim, open_loop(command), duration_s=2.0,
+                          control_period_steps=10)
+  assert result.mujoco_warnings == {}
+  assert np.isfinite(result.angle_rad).all() and np.isfinite(result.force_n).all()
+  # The hinge limit is a stiff soft constraint (knee.xml): under 1 deg of penetration.
+  assert result.angle_deg.min() > -1.0 and result.angle_deg.max() < 151.0
+
+
+def test_installed_package_finds_its_models_from_any_directory(tmp_path):
+  code = "import fesmj; p = fesmj.model_path(); print(p); assert p.is_file()"
+  env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+  out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True,
+                       text=True, check=True)
+  assert out.stdout.strip().endswith(os.path.join("knee", "knee.xml"))
+
+
+def test_unknown_preset_names_the_choices():
+  with pytest.raises(fesmj.InputError, match=r"preset='tall' is not allowed: one of paper, winter"):
+    fesmj.load_plant("tall")
+
+
+def test_body_records_reject_unphysical_inertia():
+  with pytest.raises(fesmj.InputError, match="inertia_kgm2"):
+    ShankBody(mass_kg=3.5, inertia_kgm2=0.01, com_m=0.1)
