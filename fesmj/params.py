@@ -198,10 +198,11 @@ class MuscleParams:
              "with margin at full recruitment. Same values as MODEL.md section 8.")
   max_stiffness_n_per_m: float = _q(
       1.0e4, "N/m", lo=0.0,
-      source="[choice] K0 = K_s. D = 1 + K0/K_s + F0/(L_c0 K_s) about 2.2 then sets an "
-             "isometric force time constant D/U_c of about 75 ms and a 10-90% rise of about "
-             "0.15 s, the range reported for FES-stimulated quadriceps; a larger K0/K_s slows "
-             "the rise (MODEL.md section 4).")
+      source="[choice] K0 = K_s. D = 1 + K0/K_s + F0/(L_c0 K_s) about 2.2 then sets a "
+             "late isometric force time constant D/U_c of about 75 ms; the 10-90% rise is "
+             "0.09-0.14 s for alpha = 0.25-1 (tests/test_muscle.py), of the order of the "
+             "0.1-0.2 s seen in electrically stimulated quadriceps; a larger K0/K_s slows the "
+             "rise (MODEL.md section 4).")
   series_stiffness_n_per_m: float = _q(1.0e4, "N/m", lo=0.0, lo_open=True, source="[paper] K_s")
   contractile_length_m: float = _q(0.41, "m", lo=0.0, lo_open=True,
                                    source="[paper] L_c0 (quadriceps 0.41, hamstrings 0.38)")
@@ -295,8 +296,9 @@ class StimulationParams:
   relaxation_rate_per_s: float = _q(
       15.0, "1/s", lo=0.0, lo_open=True,
       source="[choice] U_r. Relaxation time constant 1/U_r ~ 67 ms late in the decay, slower "
-             "early while k_c is high: a half-relaxation of about 0.1 s, typical of "
-             "stimulated quadriceps (MODEL.md section 8 used 15/s)")
+             "early while k_c is high: half-relaxation 57-65 ms from 50-100% force, 90-10% in "
+             "0.17 s; MODEL.md section 8 used 15/s. A slower U_r (10/s) would lengthen "
+             "relaxation toward 0.1 s at the cost of control bandwidth")
   mode: StimulationMode = dataclasses.field(
       default=StimulationMode.ENVELOPE,
       metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,

@@ -110,3 +110,25 @@ def test_unknown_preset_names_the_choices():
 def test_body_records_reject_unphysical_inertia():
   with pytest.raises(fesmj.InputError, match="inertia_kgm2"):
     ShankBody(mass_kg=3.5, inertia_kgm2=0.01, com_m=0.1)
+
+
+@pytest.mark.parametrize("preset", ["paper", "winter"])
+def test_full_recruitment_holds_50_and_130_degrees_with_margin(preset):
+  """Statics (MODEL.md section 4): F0 times the moment arm beats gravity with margin >= 1.5."""
+  from fesmj import analytic
+  p = fesmj.load_plant(preset).params
+  weight = p.body.mass_kg * p.gravity_m_s2 * p.body.com_m
+  need_q = weight * math.cos(math.radians(50)) / p.geometry.pulley_radius_m
+  need_h = (weight * -math.cos(math.radians(130))
+            / analytic.hamstrings_moment_arm(math.radians(130), p.geometry))
+  assert p.quadriceps.max_force_n / need_q >= 1.5
+  assert p.hamstrings.max_force_n / need_h >= 1.5
+  if preset == "paper":  # MODEL.md section 4: about 210 N and 50 N
+    assert need_q == pytest.approx(210, rel=0.02) and need_h == pytest.approx(52, rel=0.02)
+
+
+@pytest.mark.skipif(not os.environ.get("FESMJ_EXPECT_INSTALLED"),
+                    reason="only in CI's non-editable install check (FESMJ_EXPECT_INSTALLED=1)")
+def test_running_against_the_installed_wheel_not_the_source_tree():
+  assert "site-packages" in fesmj.__file__
+  assert "site-packages" in str(fesmj.model_path())

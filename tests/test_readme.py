@@ -1,0 +1,40 @@
+"""The README's examples run and say what the code does."""
+
+import pathlib
+import re
+import runpy
+
+README = pathlib.Path(__file__).resolve().parent.parent / "README.md"
+
+
+def _blocks(lang):
+  return re.findall(rf"```{lang}\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_starts_with_the_two_setup_commands():
+  text = README.read_text()
+  bash = _blocks("bash")
+  assert "pip install ." in bash[0] and "fesmj compare" in bash[0]
+  assert "pip install -e '.[test]'" in bash[1] and "pytest" in bash[1]
+  first_other_block = min(text.find("```text"), text.find("```python"))
+  assert text.find(bash[1]) < first_other_block  # .ci/run runs exactly these two lines
+
+
+def test_readme_python_example_runs(tmp_path, capsys):
+  script = tmp_path / "example.py"
+  script.write_text(_blocks("python")[0])
+  runpy.run_path(str(script), run_name="__main__")
+  out = capsys.readouterr().out
+  match = re.search(r"lowest flexion ([\d.]+) deg, peak quadriceps force (\d+) N, "
+                    r"max \|MuJoCo - twin\| ([\d.e+-]+) deg", out)
+  assert match, out
+  assert float(match.group(1)) < 60 and int(match.group(2)) > 300
+  assert float(match.group(3)) < 1e-10
+
+
+def test_readme_error_example_is_what_the_cli_prints(capsys):
+  from fesmj.cli import main
+  text = README.read_text()
+  expected = re.search(r"\$ fesmj compare --set body.mass_kg=-1\n(.*)\n", text).group(1)
+  assert main(["compare", "--set", "body.mass_kg=-1"]) == 2
+  assert capsys.readouterr().err.strip() == expected
