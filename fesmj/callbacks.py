@@ -17,20 +17,12 @@ from typing import Callable
 
 import mujoco
 
+from fesmj._callback_state import CALLBACK_NAMES, installed_callbacks
 from fesmj.errors import FesmjError
 from fesmj.model import MUSCLE_NAMES, Plant, check_muscle_actuators
 from fesmj.muscle import contractile_rates
 
-__all__ = ["muscle_callbacks", "installed_callbacks", "CALLBACK_NAMES"]
-
-#: Every process-global MuJoCo callback; :func:`installed_callbacks` reports them all.
-CALLBACK_NAMES = ("mjcb_passive", "mjcb_control", "mjcb_contactfilter", "mjcb_sensor",
-                  "mjcb_time", "mjcb_act_dyn", "mjcb_act_gain", "mjcb_act_bias")
-
-
-def installed_callbacks() -> dict[str, object]:
-  """The currently installed global MuJoCo callbacks, by name (None where unset)."""
-  return {name: getattr(mujoco, f"get_{name}")() for name in CALLBACK_NAMES}
+__all__ = ["muscle_callbacks", "installed_callbacks", "CALLBACK_NAMES", "CallbackBindingError"]
 
 
 class CallbackBindingError(FesmjError, RuntimeError):

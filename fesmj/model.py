@@ -17,6 +17,7 @@ from typing import Any, Mapping
 import mujoco
 import numpy as np
 
+from fesmj._callback_state import callbacks_suspended
 from fesmj.errors import InputError
 from fesmj.params import (BODY_PRESETS, DYNPRM_SLOTS, Geometry, JointParams, MuscleParams,
                           PlantParams, ShankBody)
@@ -92,7 +93,8 @@ def read_plant_params(model: mujoco.MjModel) -> PlantParams:
   """
   d = mujoco.MjData(model)
   d.qpos[:] = model.qpos0
-  mujoco.mj_forward(model, d)
+  # Position stage only (kinematics, inertia): no actuation, so no callback is ever called.
+  mujoco.mj_fwdPosition(model, d)
   joint = model.joint(JOINT_NAME)
   jid, dof = joint.id, int(joint.dofadr[0])
   anchor, axis = d.xanchor[jid].copy(), d.xaxis[jid].copy()
@@ -200,14 +202,17 @@ def load_plant(preset: str = "paper", overrides: Mapping[str, Any] | None = None
   if preset not in BODY_PRESETS:
     raise InputError("preset", preset, f"one of {', '.join(BODY_PRESETS)}")
   spec = mujoco.MjSpec.from_file(str(model_path(scene)))
-  base = dataclasses.replace(read_plant_params(spec.compile()), body=BODY_PRESETS[preset])
+  with callbacks_suspended():
+    base_model = spec.compile()
+  base = dataclasses.replace(read_plant_params(base_model), body=BODY_PRESETS[preset])
   params = base.with_overrides(overrides or {})
   _apply_params(spec, params)
   if timestep_s is not None:
     if not (isinstance(timestep_s, (int, float)) and math.isfinite(timestep_s) and timestep_s > 0):
       raise InputError("timestep_s", timestep_s, "a finite step > 0 s")
     spec.option.timestep = float(timestep_s)
-  model = spec.compile()
+  with callbacks_suspended():
+    model = spec.compile()
   check_muscle_actuators(model)
   read_back = read_plant_params(model)
   _assert_same(params, read_back)

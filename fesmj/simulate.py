@@ -134,9 +134,6 @@ def open_loop(command: Callable[[float], StimulationCommand]) -> CommandSource:
   return source
 
 
-_ROW = ("k_q", "k_h", "F_q", "F_h", "theta", "omega")
-
-
 class _MujocoStepper:
   """Steps the compiled MJCF with MuJoCo's own integrator; state in the analytic layout."""
 
@@ -281,14 +278,14 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
       ok = stepper.step(inputs)
       x_next = stepper.state()
       if not ok or not all(math.isfinite(v) for v in x_next):
-        raise SimulationDiverged("the simulation diverged", time_s=t, state=dict(zip(_ROW, x)),
+        raise SimulationDiverged("the simulation diverged", time_s=t, state=dict(zip(analytic.STATE_NAMES, x)),
                                  partial=partial())
       if backend is Backend.ANALYTIC and not lo <= x_next[4] <= hi:
         raise JointRangeExceeded(
             f"knee angle {math.degrees(x_next[4]):.4g} deg left the joint range "
             f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg; the analytic twin has no "
             "joint-limit model, choose a scenario that stays inside", time_s=t + h,
-            state=dict(zip(_ROW, x_next)), partial=partial())
+            state=dict(zip(analytic.STATE_NAMES, x_next)), partial=partial())
       x = x_next
     rows.append((n_steps * h, *x, *inputs, *currents))
 
@@ -364,7 +361,7 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
                     method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
       raise SimulationDiverged(f"solve_ivp failed: {sol.message}", time_s=n * h,
-                               state=dict(zip(_ROW, x)))
+                               state=dict(zip(analytic.STATE_NAMES, x)))
     for j, k in enumerate(record_n):
       if k < m or k == n_steps:
         uk, ck = per_step[min(k, n_steps - 1)]

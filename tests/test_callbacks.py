@@ -113,3 +113,15 @@ def test_leaks():
   result.assert_outcomes(passed=1, errors=1)
   result.stdout.fnmatch_lines(["*left MuJoCo callbacks installed*mjcb_act_dyn*"])
   assert mujoco.get_mjcb_act_dyn() is None  # and it restored the state
+
+
+def test_loading_a_plant_inside_a_callback_block_works_and_keeps_the_block(paper_plant):
+  """Compiling with Python callbacks installed fails in MuJoCo (issues #1014, #1376):
+  load_plant suspends them around the compile and reinstalls them."""
+  with muscle_callbacks(paper_plant):
+    installed = mujoco.get_mjcb_act_dyn()
+    other = fesmj.load_plant("winter")
+    assert mujoco.get_mjcb_act_dyn() is installed
+    act = _step_loaded(paper_plant)
+  assert other.params.body.inertia_kgm2 == pytest.approx(0.3335, abs=1e-4)
+  assert act[1] > 0
