@@ -10,17 +10,17 @@ same equations for validation.
 from fesmj.errors import (FesmjError, InputError, JointRangeExceeded, SimulationDiverged,
                           SimulationError)
 from fesmj.model import Plant, load_plant, model_path, read_plant_params
-from fesmj.muscle import StimulationCommand
+from fesmj.muscle import MuscleInputs, StimulationCommand
 from fesmj.params import (BODY_PRESETS, Geometry, JointParams, MuscleParams, PlantParams,
                           RecruitmentShape, ShankBody, StimulationMode, StimulationParams)
-from fesmj.simulate import Backend, KneeState, SimResult, simulate, simulate_adaptive
+from fesmj.simulate import Backend, KneeState, SimResult, open_loop, simulate, simulate_adaptive
 
 __version__ = "0.1.0"
 
 __all__ = [
     "FesmjError", "InputError", "JointRangeExceeded", "SimulationDiverged", "SimulationError",
-    "Plant", "load_plant", "model_path", "read_plant_params", "StimulationCommand",
+    "Plant", "load_plant", "model_path", "read_plant_params", "StimulationCommand", "MuscleInputs",
     "BODY_PRESETS", "Geometry", "JointParams", "MuscleParams", "PlantParams", "RecruitmentShape",
     "ShankBody", "StimulationMode", "StimulationParams", "Backend", "KneeState", "SimResult",
-    "simulate", "simulate_adaptive", "__version__",
+    "open_loop", "simulate", "simulate_adaptive", "__version__",
 ]

@@ -66,7 +66,9 @@ def _build_parser() -> argparse.ArgumentParser:
   cmp.add_argument("--out", default=None, metavar="DIR",
                    help="also write comparison.csv, metrics.json and comparison.png into DIR")
   cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
-  sub.add_parser("list", help="list body presets and scenarios")
+  lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
+  lst.add_argument("--preset", default="paper", help="show parameter values of this preset")
+  lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
   return parser
 
 
@@ -91,7 +93,8 @@ def _compare(args) -> int:
         f"preset {result.preset}; {result.duration_s:g} s at {result.timestep_s:g} s, "
         f"{result.integrator}")
   print(f"  knee angle {m['angle_range_deg'][0]:.2f} to {m['angle_range_deg'][1]:.2f} deg; "
-        f"peak F_c quadriceps {m['peak_force_n'][0]:.1f} N, hamstrings {m['peak_force_n'][1]:.1f} N")
+        f"peak F_c quadriceps {m['peak_force_n'][0]:.1f} N, "
+        f"hamstrings {m['peak_force_n'][1]:.1f} N")
   print(f"  MuJoCo vs analytic (both {result.integrator}): max |dtheta| "
         f"{result.max_angle_diff_deg:.3e} deg, RMS {result.rms_angle_diff_deg:.3e} deg, "
         f"max rel dF {result.max_force_rel_diff:.3e}")
@@ -119,17 +122,27 @@ def _check_out_dir(out: str) -> None:
     raise InputError("--out", out, "a folder that exists or can be created, and is writable")
 
 
-def _list() -> int:
-  from fesmj.params import BODY_PRESETS
+def _list(args) -> int:
+  from fesmj.model import load_plant
+  from fesmj.params import BODY_PRESETS, StimulationParams, parameter_rows
   from fesmj.scenarios import DEFAULT_SCENARIO, SCENARIOS
-  print("body presets:")
+  print("body presets (--preset):")
   for name, body in BODY_PRESETS.items():
     print(f"  {name:12s} m = {body.mass_kg:g} kg, I = {body.inertia_kgm2:.4g} kg m^2, "
           f"com = {body.com_m:.4g} m")
-  print("scenarios:")
+  print("scenarios (fesmj compare SCENARIO):")
   for name, s in SCENARIOS.items():
     mark = " (default)" if name == DEFAULT_SCENARIO else ""
     print(f"  {name:12s} {s.description}; {s.duration_s:g} s{mark}")
+  print(f"parameters (--set KEY=VALUE; values of preset {args.preset}):")
+  rows = (parameter_rows(load_plant(args.preset).params)
+          + parameter_rows(StimulationParams(), "stim."))
+  for key, value, unit, source in rows:
+    shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+    text = source if args.sources else source.split("]")[0] + "]"
+    print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
+  print("  scenario.quad_ma, scenario.ham_ma (mA), scenario.pulse_width_us (us), "
+        "scenario.duration_s (s)")
   return 0
 
 
@@ -143,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
   try:
     if args.command == "compare":
       return _compare(args)
-    return _list()
+    return _list(args)
   except InputError as err:
     print(f"fesmj: error: {err}", file=sys.stderr)
     return 2

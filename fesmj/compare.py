@@ -25,7 +25,7 @@ from fesmj.errors import InputError
 from fesmj.model import load_plant
 from fesmj.params import StimulationParams, split_overrides
 from fesmj.scenarios import DEFAULT_SCENARIO, get_scenario
-from fesmj.simulate import (Backend, SimResult, control_period_steps, open_loop, simulate,
+from fesmj.simulate import (Backend, SimResult, open_loop, period_to_steps, simulate,
                              simulate_adaptive)
 
 __all__ = ["Comparison", "compare", "angle_and_force_differences", "write_outputs"]
@@ -103,8 +103,7 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
   duration = scen.duration_s if duration_s is None else duration_s
   source = open_loop(scen.command)
   kwargs = dict(duration_s=duration, record_every=record_every,
-                control_period_steps=control_period_steps(scen.control_period_s,
-                                                          plant.timestep_s))
+                control_period_steps=period_to_steps(scen.control_period_s, plant.timestep_s))
   mj = simulate(plant, stim, source, backend=Backend.MUJOCO, **kwargs)
   an = simulate(plant, stim, source, backend=Backend.ANALYTIC, **kwargs)
   max_a, rms_a, max_f = angle_and_force_differences(mj, an)

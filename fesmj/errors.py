@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["FesmjError", "InputError", "SimulationError", "SimulationDiverged", "JointRangeExceeded"]
+__all__ = ["FesmjError", "InputError", "SimulationError", "SimulationDiverged",
+           "JointRangeExceeded"]
 
 
 class FesmjError(Exception):

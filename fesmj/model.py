@@ -19,7 +19,7 @@ import numpy as np
 
 from fesmj._callback_state import callbacks_suspended
 from fesmj.errors import InputError
-from fesmj.params import (BODY_PRESETS, DYNPRM_SLOTS, Geometry, JointParams, MuscleParams,
+from fesmj.params import (BODY_PRESETS, Geometry, JointParams, MuscleParams,
                           PlantParams, ShankBody)
 
 __all__ = ["Plant", "models_dir", "model_path", "load_plant", "read_plant_params",
@@ -177,7 +177,8 @@ def check_muscle_actuators(model: mujoco.MjModel) -> None:
            'default class "muscle" (dyntype="user" actdim="2" gaintype="fixed" gainprm="-1" '
            'biastype="none")')
     if model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_USER or model.actuator_actnum[i] != 2:
-      raise InputError(f"MJCF actuator {name}", "dyntype/actdim", f"user dynamics with 2 states: {fix}")
+      raise InputError(f"MJCF actuator {name}", "dyntype/actdim",
+                       f"user dynamics with 2 states: {fix}")
     # A gaintype "user" without a gain callback would silently mean gain 1 (a pushing muscle).
     if (model.actuator_gaintype[i] != mujoco.mjtGain.mjGAIN_FIXED or a.gainprm[0] != -1.0
         or model.actuator_biastype[i] != mujoco.mjtBias.mjBIAS_NONE):

@@ -68,7 +68,8 @@ def contractile_rates(stiffness: float, force: float, length_rate: float, u: flo
   v = w / den
   v_abs = -v if v < 0.0 else v
   force_rate = series_stiffness * (length_rate - v)
-  stiffness_rate = -(u_abs + v_abs / contractile_length) * stiffness + alpha * max_stiffness * u_plus
+  stiffness_rate = (-(u_abs + v_abs / contractile_length) * stiffness
+                    + alpha * max_stiffness * u_plus)
   return stiffness_rate, force_rate
 
 
@@ -117,7 +118,8 @@ def recruitment(current_ma: float, pulse_width_us: float, stim: StimulationParam
   Q_sat, ``stim.recruitment`` in between.
   """
   charge_uc = current_ma * pulse_width_us * 1e-3  # mA * us = nC
-  x = (charge_uc - stim.threshold_charge_uc) / (stim.saturation_charge_uc - stim.threshold_charge_uc)
+  span_uc = stim.saturation_charge_uc - stim.threshold_charge_uc
+  x = (charge_uc - stim.threshold_charge_uc) / span_uc
   if x <= 0.0:
     return 0.0
   if x >= 1.0:
@@ -189,7 +191,8 @@ def check_command(command: StimulationCommand, stim: StimulationParams, time_s: 
                        f"0 <= I <= max_current_ma = {stim.max_current_ma:g} mA (at t={time_s:g} s)")
   pw = command.pulse_width_us
   if not (math.isfinite(pw) and pw > 0.0):
-    raise InputError("command.pulse_width_us", pw, f"a finite pulse width > 0 us (at t={time_s:g} s)")
+    raise InputError("command.pulse_width_us", pw,
+                     f"a finite pulse width > 0 us (at t={time_s:g} s)")
 
 
 def muscle_inputs(command: StimulationCommand, time_s: float,

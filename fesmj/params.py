@@ -25,7 +25,7 @@ from fesmj.errors import InputError
 __all__ = [
     "Geometry", "ShankBody", "JointParams", "MuscleParams", "PlantParams", "StimulationMode",
     "RecruitmentShape", "StimulationParams", "BODY_PRESETS", "PRESET_NAMES", "DYNPRM_SLOTS",
-    "winter_segment_ratios", "split_overrides", "parse_override_args",
+    "winter_segment_ratios", "split_overrides", "parse_override_args", "parameter_rows",
 ]
 
 
@@ -66,6 +66,31 @@ def _validate_fields(record: Any) -> None:
       raise InputError(f"{name}.{f.name}", value, _allowed_text(meta))
 
 
+def _documented(cls):
+  """Appends each field's unit, default and source to the class docstring (for ``help()``)."""
+  lines = ["", "  Fields (unit; default; source):"]
+  for f in dataclasses.fields(cls):
+    meta = f.metadata
+    if "unit" in meta:
+      default = f.default.value if isinstance(f.default, enum.Enum) else f.default
+      lines.append(f"    {f.name} ({meta['unit']}; {default!r}): {meta['source']}")
+  cls.__doc__ = (cls.__doc__ or "").rstrip() + "\n" + "\n".join(lines) + "\n"
+  return cls
+
+
+def parameter_rows(record: Any, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+  """(dotted key, value, unit, source) of every overridable field of a record, recursively."""
+  rows = []
+  for f in dataclasses.fields(record):
+    value = getattr(record, f.name)
+    if dataclasses.is_dataclass(value):
+      rows += parameter_rows(value, f"{prefix}{f.name}.")
+    elif "unit" in f.metadata:
+      shown = value.value if isinstance(value, enum.Enum) else value
+      rows.append((f"{prefix}{f.name}", shown, f.metadata["unit"], f.metadata["source"]))
+  return rows
+
+
 def winter_segment_ratios(segment: str = "Foot leg") -> dict[str, float]:
   """Dempster/Winter ratios of one segment from the shipped table (fractions of length).
 
@@ -83,6 +108,7 @@ def winter_segment_ratios(segment: str = "Foot leg") -> dict[str, float]:
   raise InputError("segment", segment, "a segment name of bsp_dempster_winter.txt")
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class Geometry:
   """Knee and muscle path geometry (paper section II-A; MODEL.md section 2). Lengths in m."""
@@ -108,6 +134,7 @@ class Geometry:
                        f"< thigh_length_m = {self.thigh_length_m:g} m")
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class ShankBody:
   """Shank (leg + foot) rigid body about the knee (MODEL.md section 3).
@@ -161,6 +188,7 @@ BODY_PRESETS: dict[str, ShankBody] = {
 PRESET_NAMES = tuple(BODY_PRESETS)
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class JointParams:
   """Knee hinge: viscous damping and range (paper section II-A)."""
@@ -181,6 +209,7 @@ DYNPRM_SLOTS = ("max_force_n", "max_stiffness_n_per_m", "series_stiffness_n_per_
                 "contractile_length_m", "series_length_m")
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class MuscleParams:
   """Contractile element with series spring of one muscle (MODEL.md section 4).
@@ -228,6 +257,7 @@ class MuscleParams:
     return cls(**{name: float(dynprm[i]) for i, name in enumerate(DYNPRM_SLOTS)})
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class PlantParams:
   """Everything the knee-muscle plant needs (MODEL.md sections 2-4), in SI units."""
@@ -270,6 +300,7 @@ class RecruitmentShape(enum.Enum):
   SMOOTHSTEP = "smoothstep"  # alpha = 3x^2 - 2x^3: sigmoid-like, C1 at threshold and saturation
 
 
+@_documented
 @dataclasses.dataclass(frozen=True)
 class StimulationParams:
   """Stimulator limits, recruitment curve and chemical input (MODEL.md section 5)."""

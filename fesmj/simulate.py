@@ -32,7 +32,7 @@ from fesmj.muscle import MuscleInputs, StimulationCommand, check_command, muscle
 from fesmj.params import PlantParams, StimulationParams
 
 __all__ = ["Backend", "KneeState", "SimResult", "CommandSource", "simulate", "simulate_adaptive",
-           "open_loop", "control_period_steps"]
+           "open_loop", "period_to_steps"]
 
 
 class Backend(enum.Enum):
@@ -179,7 +179,6 @@ class _AnalyticStepper:
     self.params = params
     self.h = timestep_s
     self.x = initial.as_vector()
-    self.lo, self.hi = params.range_rad
 
   def state(self) -> list[float]:
     return list(self.x)
@@ -192,7 +191,7 @@ class _AnalyticStepper:
     return {}
 
 
-def control_period_steps(period_s: float, timestep_s: float, name: str = "control_period_s") -> int:
+def period_to_steps(period_s: float, timestep_s: float, name: str = "control_period_s") -> int:
   """The control period as a whole number of physics steps (STYLE.md principle 8).
 
   Raises :class:`InputError` unless ``period_s`` is a positive integer multiple of the step
@@ -278,7 +277,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
       ok = stepper.step(inputs)
       x_next = stepper.state()
       if not ok or not all(math.isfinite(v) for v in x_next):
-        raise SimulationDiverged("the simulation diverged", time_s=t, state=dict(zip(analytic.STATE_NAMES, x)),
+        raise SimulationDiverged("the simulation diverged", time_s=t,
+                                 state=dict(zip(analytic.STATE_NAMES, x)),
                                  partial=partial())
       if backend is Backend.ANALYTIC and not lo <= x_next[4] <= hi:
         raise JointRangeExceeded(
@@ -357,7 +357,7 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
     t_eval = [k * h for k in record_n]
     if not record_n or record_n[-1] != m:
       t_eval.append(m * h)  # the segment's end state starts the next segment
-    sol = solve_ivp(lambda t, y: analytic.rhs(t, y, u, params), (n * h, m * h), x,
+    sol = solve_ivp(lambda t, y, u=u: analytic.rhs(t, y, u, params), (n * h, m * h), x,
                     method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
       raise SimulationDiverged(f"solve_ivp failed: {sol.message}", time_s=n * h,

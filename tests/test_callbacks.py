@@ -6,7 +6,6 @@ import pytest
 
 import fesmj
 from fesmj.callbacks import CallbackBindingError, installed_callbacks, muscle_callbacks
-from fesmj.simulate import open_loop
 
 
 def _step_loaded(plant, steps=200):
@@ -33,7 +32,7 @@ def test_installed_only_inside_the_block_and_restored_after(paper_plant):
 def test_restored_when_the_block_raises(paper_plant):
   with pytest.raises(ZeroDivisionError):
     with muscle_callbacks(paper_plant):
-      1 / 0
+      raise ZeroDivisionError("inside the block")
   assert mujoco.get_mjcb_act_dyn() is None
 
 

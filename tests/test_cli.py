@@ -65,3 +65,27 @@ def test_module_entry_point_runs_from_another_directory(tmp_path):
   assert bad.returncode == 2 and "Traceback" not in bad.stderr
   assert bad.stderr.strip() == ("fesmj: error: body.mass_kg=-2.0 is not allowed: a finite number "
                                 "> 0 (kg)")
+
+
+def test_every_listed_parameter_key_is_accepted_by_set(capsys):
+  import fesmj
+  from fesmj.params import StimulationParams, parameter_rows
+  assert main(["list", "--sources"]) == 0
+  listed = capsys.readouterr().out
+  plant_rows = parameter_rows(fesmj.load_plant("winter").params)
+  stim_rows = parameter_rows(StimulationParams(), "stim.")
+  for key, _, _, source in plant_rows + stim_rows:
+    assert key in listed and source in listed
+  same = fesmj.load_plant("winter", {k: str(v) for k, v, _, _ in plant_rows})
+  assert same.params == fesmj.load_plant("winter").params
+  stim = StimulationParams().with_overrides({k[len("stim."):]: str(v) for k, v, _, _ in stim_rows})
+  assert stim == StimulationParams()
+
+
+def test_a_scenario_that_leaves_the_joint_range_is_reported_not_compared(capsys):
+  # 200 mA on the quadriceps drives the paper shank into full extension: MuJoCo's limit holds
+  # it there, while the twin has no limit model and must refuse rather than disagree silently.
+  status = main(["compare", "quad_burst", "--set", "scenario.quad_ma=200", "--no-adaptive"])
+  err = capsys.readouterr().err.strip().splitlines()
+  assert status == 3 and len(err) == 1
+  assert err[0].startswith("fesmj: simulation failed:") and "joint range" in err[0]

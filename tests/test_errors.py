@@ -60,7 +60,8 @@ def test_commands_outside_the_stimulator_limits_stop_the_run(paper_plant, stim, 
 
 def test_bad_simulation_arguments(paper_plant, stim):
   off = open_loop(lambda t: StimulationCommand())
-  for kwargs, field in [(dict(duration_s=0), "duration_s"), (dict(duration_s=math.nan), "duration_s"),
+  for kwargs, field in [(dict(duration_s=0), "duration_s"),
+                        (dict(duration_s=math.nan), "duration_s"),
                         (dict(duration_s=1, backend="bullet"), "backend"),
                         (dict(duration_s=1, control_period_steps=0), "control_period_steps"),
                         (dict(duration_s=1, control_period_steps=2.5), "control_period_steps"),
@@ -69,10 +70,10 @@ def test_bad_simulation_arguments(paper_plant, stim):
     with pytest.raises(fesmj.InputError) as info:
       fesmj.simulate(paper_plant, stim, off, **kwargs)
     assert info.value.field == field
-  with pytest.raises(fesmj.InputError, match="integer multiple"):
-    fesmj.simulate_adaptive  # noqa: B018 - imported API exists
-    from fesmj.simulate import control_period_steps
-    control_period_steps(1.5e-4, 1e-4)
+  from fesmj.simulate import period_to_steps
+  assert period_to_steps(1e-3, 1e-4) == 10
+  with pytest.raises(fesmj.InputError, match=r"control_period_s=0.00015 .*integer multiple"):
+    period_to_steps(1.5e-4, 1e-4)
   with pytest.raises(fesmj.InputError, match="MuscleInputs.alpha_q"):
     fesmj.simulate(paper_plant, stim, lambda t, a, v: MuscleInputs(30.0, 2.0, 0.0, 0.0),
                    duration_s=0.01)
