@@ -78,11 +78,15 @@ class Plant:
     return mujoco.mjtIntegrator(self.model.opt.integrator).name.removeprefix("mjINT_")
 
 
-def _radial_distance(d: mujoco.MjData, point: np.ndarray, anchor: np.ndarray,
-                     axis: np.ndarray) -> float:
-  """Distance of ``point`` from the joint axis line (m)."""
+def _radial(point: np.ndarray, anchor: np.ndarray, axis: np.ndarray) -> np.ndarray:
+  """Component of ``point - anchor`` perpendicular to the joint axis (m)."""
   v = point - anchor
-  return float(np.linalg.norm(v - np.dot(v, axis) * axis))
+  return v - np.dot(v, axis) * axis
+
+
+# Segment axes in their body frames (knee.xml): the hip lies along -x of the thigh frame, the
+# ankle along -z of the shank frame (the shank is written hanging, at 90 deg).
+_SEGMENT_AXIS = {"thigh": np.array([-1.0, 0.0, 0.0]), "shank": np.array([0.0, 0.0, -1.0])}
 
 
 def read_plant_params(model: mujoco.MjModel) -> PlantParams:
@@ -99,8 +103,21 @@ def read_plant_params(model: mujoco.MjModel) -> PlantParams:
   jid, dof = joint.id, int(joint.dofadr[0])
   anchor, axis = d.xanchor[jid].copy(), d.xaxis[jid].copy()
 
+  def on_axis_distance(point: np.ndarray, body: str, what: str, value: Any) -> float:
+    """Distance from the knee axis; the closed forms need the point on its segment's axis."""
+    radial = _radial(point, anchor, axis)
+    direction = d.xmat[model.body(body).id].reshape(3, 3) @ _SEGMENT_AXIS[body]
+    distance = float(np.linalg.norm(radial))
+    if np.linalg.norm(radial - distance * direction) > 1e-9 * max(distance, 1e-3):
+      raise InputError(f"MJCF {what}", value,
+                       f"a position on the {body} axis ({_SEGMENT_AXIS[body]} in the {body} "
+                       "frame, any y), where the paper's closed forms hold")
+    return distance
+
   def site_distance(name: str) -> float:
-    return _radial_distance(d, d.site(name).xpos, anchor, axis)
+    site = model.site(name)
+    body = model.body(model.site_bodyid[site.id]).name
+    return on_axis_distance(d.site(name).xpos, body, f"site {name}", tuple(np.round(site.pos, 6)))
 
   thigh_q, thigh_h = site_distance("quadriceps_origin"), site_distance("hamstrings_origin")
   if not math.isclose(thigh_q, thigh_h, rel_tol=1e-9):
@@ -116,7 +133,8 @@ def read_plant_params(model: mujoco.MjModel) -> PlantParams:
   mujoco.mj_fullM(model, d, full_m)
   body = ShankBody(mass_kg=float(shank.mass[0]),
                    inertia_kgm2=float(full_m[dof, dof] - model.dof_armature[dof]),
-                   com_m=_radial_distance(d, d.xipos[shank.id], anchor, axis))
+                   com_m=on_axis_distance(d.xipos[shank.id], "shank", "body shank inertial pos",
+                                          tuple(np.round(shank.ipos, 6))))
   gravity = model.opt.gravity
   if abs(gravity[0]) > 0 or abs(gravity[1]) > 0:
     raise InputError("MJCF option gravity", tuple(gravity), "vertical gravity (0 0 -g)")

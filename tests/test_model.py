@@ -132,3 +132,15 @@ def test_full_recruitment_holds_50_and_130_degrees_with_margin(preset):
 def test_running_against_the_installed_wheel_not_the_source_tree():
   assert "site-packages" in fesmj.__file__
   assert "site-packages" in str(fesmj.model_path())
+
+
+def test_a_site_off_its_segment_axis_is_refused_by_name():
+  """The analytic twin's closed forms hold only for attachments on the segment axes."""
+  spec = mujoco.MjSpec.from_file(str(fesmj.model_path()))
+  spec.site("hamstrings_insertion").pos = [0.01, -0.012, -0.05]
+  with pytest.raises(fesmj.InputError, match=r"MJCF site hamstrings_insertion=.*shank axis"):
+    fesmj.read_plant_params(spec.compile())
+  spec = mujoco.MjSpec.from_file(str(fesmj.model_path()))
+  spec.body("shank").ipos = [0.02, 0.0, -0.0961512]
+  with pytest.raises(fesmj.InputError, match=r"MJCF body shank inertial pos=.*shank axis"):
+    fesmj.read_plant_params(spec.compile())

@@ -118,24 +118,27 @@ def _locked_knee_model(angle_deg: float):
 
 
 def test_mujoco_locked_knee_integrates_the_same_isometric_muscle(stim):
+  """Joint removed (locked at 60 deg): 0.5 s of stimulation, then 0.5 s of relaxation."""
   m = _locked_knee_model(60.0)
   d = mujoco.MjData(m)
-  alpha, uc = 0.5, stim.contraction_rate_per_s
-  steps = 5000
-  forces = []
+  alpha, uc, ur = 0.5, stim.contraction_rate_per_s, -stim.relaxation_rate_per_s
+  h, steps = m.opt.timestep, 5000
+  states = []
   with muscle_callbacks(m):
-    for _ in range(steps):
-      d.ctrl[:] = alpha
-      d.userdata[:] = uc
+    for n in range(2 * steps):
+      d.ctrl[:] = alpha if n < steps else 0.0
+      d.userdata[:] = uc if n < steps else ur
       mujoco.mj_step(m, d)
-      forces.append((d.act[0], d.act[1], d.act[2], d.act[3]))
-  forces = np.array(forces)
+      states.append(d.act.copy())
+  states = np.array(states)
   assert np.abs(d.actuator_velocity).max() == 0.0
-  ref_q = _isometric(uc, alpha, (0.0, 0.0), m.opt.timestep, steps)[1:]
-  ref_h = _isometric(uc, alpha, (0.0, 0.0), m.opt.timestep, steps,
-                     fesmj.load_plant().params.hamstrings)[1:]
-  np.testing.assert_allclose(forces[:, :2], ref_q, rtol=1e-12, atol=1e-9)
-  np.testing.assert_allclose(forces[:, 2:], ref_h, rtol=1e-12, atol=1e-9)
+  hamstrings = fesmj.load_plant().params.hamstrings
+  for cols, params in (((0, 1), QUAD), ((2, 3), hamstrings)):
+    rise = _isometric(uc, alpha, (0.0, 0.0), h, steps, params)[1:]
+    fall = _isometric(ur, 0.0, tuple(rise[-1]), h, steps, params)[1:]
+    np.testing.assert_allclose(states[:, cols], np.vstack([rise, fall]), rtol=1e-12, atol=1e-9)
+    assert states[steps - 1, cols[1]] > 0.95 * alpha * params.max_force_n
+    assert states[-1, cols[1]] < 0.01 * alpha * params.max_force_n
 
 
 def test_stiffness_and_force_stay_within_physical_bounds(paper_plant, stim):
