@@ -64,7 +64,8 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="skip the adaptive solve_ivp reference run")
   cmp.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
   cmp.add_argument("--out", default=None, metavar="DIR",
-                   help="also write comparison.csv, metrics.json and comparison.png into DIR")
+                   help="also write comparison.csv, metrics.json, config.json and comparison.png "
+                        "into DIR")
   cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
   lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
   lst.add_argument("--preset", default="paper", help="show parameter values of this preset")
@@ -105,7 +106,7 @@ def _compare(args) -> int:
   walls = ", ".join(f"{k} {v:.2f} s" for k, v in m["wall_s"].items() if v is not None)
   print(f"  wall time: {walls}; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}")
   if args.out is not None:
-    print(f"  wrote {args.out}/comparison.csv, metrics.json"
+    print(f"  wrote {args.out}/comparison.csv, metrics.json, config.json"
           + ("" if args.no_plots else ", comparison.png"))
   return 0
 

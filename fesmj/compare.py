@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import enum
 import json
 import os
 import tempfile
@@ -23,8 +24,8 @@ import numpy as np
 
 from fesmj.errors import InputError
 from fesmj.model import load_plant
-from fesmj.params import StimulationParams, split_overrides
-from fesmj.scenarios import DEFAULT_SCENARIO, get_scenario
+from fesmj.params import PlantParams, StimulationParams, split_overrides
+from fesmj.scenarios import DEFAULT_SCENARIO, OpenLoopScenario, get_scenario
 from fesmj.simulate import (Backend, SimResult, open_loop, period_to_steps, simulate,
                              simulate_adaptive)
 
@@ -48,6 +49,7 @@ class Comparison:
   mujoco: SimResult
   analytic: SimResult
   adaptive: SimResult | None
+  config: dict = dataclasses.field(default_factory=dict)
 
   def metrics(self) -> dict[str, Any]:
     """The metrics as a JSON-ready dict (the ``--json`` object)."""
@@ -116,7 +118,44 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
                     timestep_s=plant.timestep_s, integrator=plant.integrator,
                     max_angle_diff_deg=max_a, rms_angle_diff_deg=rms_a, max_force_rel_diff=max_f,
                     adaptive_max_angle_diff_deg=ad_a, adaptive_max_force_rel_diff=ad_f,
-                    mujoco=mj, analytic=an, adaptive=ad)
+                    mujoco=mj, analytic=an, adaptive=ad,
+                    config=run_config(scen, preset, dict(overrides or {}), plant.params, stim,
+                                      duration, plant.timestep_s, adaptive))
+
+
+def _plain(value: Any) -> Any:
+  """JSON-ready copy of a record: dataclasses to dicts, enums to their values."""
+  if dataclasses.is_dataclass(value):
+    return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+  if isinstance(value, (list, tuple)):
+    return [_plain(v) for v in value]
+  if isinstance(value, dict):
+    return {k: _plain(v) for k, v in value.items()}
+  if isinstance(value, enum.Enum):
+    return value.value
+  return value
+
+
+def run_config(scenario: OpenLoopScenario, preset: str, overrides: dict, params: PlantParams,
+               stim: StimulationParams, duration_s: float, timestep_s: float,
+               adaptive: bool) -> dict[str, Any]:
+  """Everything needed to rerun a comparison, with the versions that produced it."""
+  import platform
+
+  import mujoco
+  import scipy
+
+  import fesmj
+  return dict(
+      command=["fesmj", "compare", scenario.name, "--preset", preset, "--duration-s",
+               repr(duration_s), "--timestep-s", repr(timestep_s)]
+      + [a for k, v in overrides.items() for a in ("--set", f"{k}={v}")]
+      + ([] if adaptive else ["--no-adaptive"]),
+      preset=preset, overrides={k: str(v) for k, v in overrides.items()},
+      duration_s=duration_s, timestep_s=timestep_s,
+      scenario=_plain(scenario), plant=_plain(params), stimulation=_plain(stim),
+      versions=dict(fesmj=fesmj.__version__, mujoco=mujoco.__version__, numpy=np.__version__,
+                    scipy=scipy.__version__, python=platform.python_version()))
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -137,7 +176,9 @@ def _atomic_write(path: Path, write) -> None:
 
 def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s: float = 1e-3,
                   plot: bool = True) -> list[Path]:
-  """Writes ``comparison.csv``, ``metrics.json`` and ``comparison.png`` into ``out_dir``.
+  """Writes ``comparison.csv``, ``metrics.json``, ``config.json`` and ``comparison.png``.
+
+  ``config.json`` holds everything needed to rerun (the command, parameters, versions).
 
   The CSV keeps one row per ``csv_every_s`` (default 1 ms). Columns: ``time_s``,
   ``angle_mujoco_deg``, ``angle_analytic_deg``, ``angle_adaptive_deg``, ``force_q_mujoco_n``,
@@ -179,6 +220,9 @@ def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s
   written.append(path)
   path = out / "metrics.json"
   _atomic_write(path, lambda f: f.write(json.dumps(result.metrics(), indent=2).encode()))
+  written.append(path)
+  path = out / "config.json"
+  _atomic_write(path, lambda f: f.write(json.dumps(result.config, indent=2).encode()))
   written.append(path)
   if plot:
     path = out / "comparison.png"

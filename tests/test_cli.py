@@ -32,7 +32,7 @@ def test_compare_out_writes_plot_and_time_series(tmp_path, capsys):
   text = capsys.readouterr().out
   assert "MuJoCo vs analytic" in text and "max |dtheta|" in text
   assert sorted(p.name for p in out.iterdir()) == ["comparison.csv", "comparison.png",
-                                                   "metrics.json"]
+                                                   "config.json", "metrics.json"]
   with open(out / "comparison.csv") as f:
     rows = list(csv.DictReader(f))
   assert len(rows) == 2501  # one row per ms, both ends
@@ -45,6 +45,14 @@ def test_compare_out_writes_plot_and_time_series(tmp_path, capsys):
   assert metrics["preset"] == "winter" and metrics["adaptive_max_angle_diff_deg"] is None
   assert oct((out / "metrics.json").stat().st_mode & 0o777) != oct(0o600)
   assert not [p for p in out.iterdir() if p.name.endswith(".part")]
+  # config.json reruns the same comparison.
+  config = json.loads((out / "config.json").read_text())
+  assert config["plant"]["body"]["inertia_kgm2"] == pytest.approx(0.3335, abs=1e-4)
+  assert config["stimulation"]["mode"] == "envelope" and config["versions"]["mujoco"]
+  rerun = tmp_path / "rerun"
+  assert main(config["command"][1:] + ["--out", str(rerun), "--no-plots"]) == 0
+  capsys.readouterr()
+  assert (rerun / "comparison.csv").read_text() == (out / "comparison.csv").read_text()
 
 
 def test_list_names_presets_and_scenarios(capsys):
