@@ -143,7 +143,7 @@ def _list(args) -> int:
     text = source if args.sources else source.split("]")[0] + "]"
     print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
   print("  scenario.quad_ma, scenario.ham_ma (mA), scenario.pulse_width_us (us), "
-        "scenario.duration_s (s)")
+        "scenario.duration_s, scenario.control_period_s (s)")
   return 0
 
 

@@ -105,7 +105,8 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
   duration = scen.duration_s if duration_s is None else duration_s
   source = open_loop(scen.command)
   kwargs = dict(duration_s=duration, record_every=record_every,
-                control_period_steps=period_to_steps(scen.control_period_s, plant.timestep_s))
+                control_period_steps=period_to_steps(scen.control_period_s, plant.timestep_s,
+                                                     "scenario.control_period_s"))
   mj = simulate(plant, stim, source, backend=Backend.MUJOCO, **kwargs)
   an = simulate(plant, stim, source, backend=Backend.ANALYTIC, **kwargs)
   max_a, rms_a, max_f = angle_and_force_differences(mj, an)

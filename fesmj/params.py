@@ -421,7 +421,12 @@ def parse_override_args(items: list[str] | tuple[str, ...]) -> dict[str, str]:
 def split_overrides(overrides: Mapping[str, Any]) -> tuple[dict, dict, dict]:
   """Splits dotted overrides into (plant, stimulation, scenario) groups by their prefix."""
   plant, stim, scenario = {}, {}, {}
+  plant_heads = {f.name for f in dataclasses.fields(PlantParams)}
   for key, value in overrides.items():
+    head = key.partition(".")[0]
+    if head not in plant_heads | {"stim", "scenario"}:
+      allowed = ", ".join(sorted(plant_heads) + ["stim", "scenario"])
+      raise InputError(key, value, f"a key starting with one of {allowed} (fesmj list shows all)")
     if key.startswith("stim."):
       stim[key[len("stim."):]] = value
     elif key.startswith("scenario."):

@@ -88,8 +88,9 @@ class OpenLoopScenario:
       raise InputError("scenario.pulse_width_us", pw, "a pulse width > 0 us")
 
   def with_overrides(self, overrides: Mapping[str, Any]) -> "OpenLoopScenario":
-    """A copy with ``quad_ma``, ``ham_ma``, ``pulse_width_us`` or ``duration_s`` changed."""
-    allowed = ("quad_ma", "ham_ma", "pulse_width_us", "duration_s")
+    """A copy with ``quad_ma``, ``ham_ma``, ``pulse_width_us``, ``duration_s`` or
+    ``control_period_s`` changed."""
+    allowed = ("quad_ma", "ham_ma", "pulse_width_us", "duration_s", "control_period_s")
     changes = {}
     for key, raw in overrides.items():
       if key not in allowed:

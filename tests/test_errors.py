@@ -79,6 +79,14 @@ def test_bad_simulation_arguments(paper_plant, stim):
                    duration_s=0.01)
 
 
+def test_unknown_override_sections_list_every_section():
+  from fesmj.params import split_overrides
+  with pytest.raises(fesmj.InputError, match=r"shank.mass_kg='3' .*body, .*stim, scenario"):
+    split_overrides({"shank.mass_kg": "3"})
+  assert split_overrides({"body.mass_kg": 3, "stim.mode": "envelope", "scenario.quad_ma": 9}) == (
+      {"body.mass_kg": 3}, {"mode": "envelope"}, {"quad_ma": 9})
+
+
 def test_malformed_set_arguments():
   for item in ("body.mass_kg", "=3", "body.mass_kg="):
     with pytest.raises(fesmj.InputError, match=r"--set=.* KEY=VALUE"):
@@ -122,6 +130,7 @@ def test_mujoco_reset_on_a_bad_state_is_reported_not_hidden(stim):
     (["compare", "--set", "scenario.ham_ma=nan"], "scenario.ham_ma"),
     (["compare", "--set", "scenario.speed=2"], "scenario.speed"),
     (["compare", "--duration-s", "-1"], "--duration-s='-1'"),
+    (["compare", "--timestep-s", "3e-4"], "scenario.control_period_s=0.001"),
     (["compare", "--out", "/proc/fesmj-out"], "--out='/proc/fesmj-out'"),
     (["frobnicate"], "invalid choice"),
 ])
