@@ -97,3 +97,19 @@ def test_a_scenario_that_leaves_the_joint_range_is_reported_not_compared(capsys)
   err = capsys.readouterr().err.strip().splitlines()
   assert status == 3 and len(err) == 1
   assert err[0].startswith("fesmj: simulation failed:") and "joint range" in err[0]
+
+
+def test_compare_all_script_prints_the_validation_table(tmp_path, capsys):
+  import importlib.util
+  import pathlib
+  path = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "compare_all.py"
+  spec = importlib.util.spec_from_file_location("compare_all", path)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  assert module.main(["--duration-s", "0.6", "--out", str(tmp_path)]) == 0
+  lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ")]
+  assert len(lines) == 2 + 3 * 2  # header, rule, 3 scenarios x 2 presets
+  for line in lines[2:]:
+    max_diff = float(line.split("|")[4])
+    assert max_diff <= 0.01
+  assert len(list(tmp_path.glob("*/comparison.csv"))) == 6
