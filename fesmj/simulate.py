@@ -234,10 +234,7 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     JointRangeExceeded: the analytic twin left the joint range (it has no limit model).
   """
   backend = _backend(backend)
-  for name, value in (("control_period_steps", control_period_steps),
-                      ("record_every", record_every)):
-    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1):
-      raise InputError(name, value, "an integer >= 1")
+  _check_step_counts(control_period_steps=control_period_steps, record_every=record_every)
   params = plant.params
   initial.check(params)
   h = plant.timestep_s
@@ -297,6 +294,12 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
   return partial()
 
 
+def _check_step_counts(**counts: int) -> None:
+  for name, value in counts.items():
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= 1):
+      raise InputError(name, value, "an integer >= 1")
+
+
 def _backend(value: Backend | str) -> Backend:
   if isinstance(value, Backend):
     return value
@@ -332,8 +335,10 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
   """
   from scipy.integrate import solve_ivp
 
+  _check_step_counts(control_period_steps=control_period_steps, record_every=record_every)
   params = plant.params
   initial.check(params)
+  lo, hi = params.range_rad
   h = plant.timestep_s
   n_steps = _steps_for(duration_s, h)
   start = time.perf_counter()
@@ -362,6 +367,13 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
     if not sol.success:
       raise SimulationDiverged(f"solve_ivp failed: {sol.message}", time_s=n * h,
                                state=dict(zip(analytic.STATE_NAMES, x)))
+    outside = np.flatnonzero((sol.y[4] < lo) | (sol.y[4] > hi))
+    if outside.size:
+      j = outside[0]
+      raise JointRangeExceeded(
+          f"knee angle {math.degrees(sol.y[4, j]):.4g} deg left the joint range; the analytic "
+          "twin has no joint-limit model", time_s=float(sol.t[j]),
+          state=dict(zip(analytic.STATE_NAMES, sol.y[:, j])))
     for j, k in enumerate(record_n):
       if k < m or k == n_steps:
         uk, ck = per_step[min(k, n_steps - 1)]
