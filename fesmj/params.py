@@ -229,9 +229,9 @@ class MuscleParams:
       1.0e4, "N/m", lo=0.0,
       source="[choice] K0 = K_s. D = 1 + K0/K_s + F0/(L_c0 K_s) about 2.2 then sets a "
              "late isometric force time constant D/U_c of about 75 ms; the 10-90% rise is "
-             "0.09-0.14 s for alpha = 0.25-1 (tests/test_muscle.py), of the order of the "
-             "0.1-0.2 s seen in electrically stimulated quadriceps; a larger K0/K_s slows the "
-             "rise (MODEL.md section 4).")
+             "0.09-0.14 s for alpha = 0.25-1 (tests/test_muscle.py): a tenth-of-a-second "
+             "force rise, the time scale of tetanic contractions; not fitted to data. A larger "
+             "K0/K_s slows the rise (MODEL.md section 4).")
   series_stiffness_n_per_m: float = _q(1.0e4, "N/m", lo=0.0, lo_open=True, source="[paper] K_s")
   contractile_length_m: float = _q(0.41, "m", lo=0.0, lo_open=True,
                                    source="[paper] L_c0 (quadriceps 0.41, hamstrings 0.38)")
