@@ -83,11 +83,19 @@ def _compare(args) -> int:
   result = compare(args.scenario, preset=args.preset, overrides=overrides,
                    duration_s=args.duration_s, timestep_s=args.timestep_s,
                    adaptive=not args.no_adaptive)
-  if args.out is not None:
-    write_outputs(result, args.out, plot=not args.no_plots)
+  # Print first: if writing the files fails, the numbers are not lost.
   if args.json:
-    print(json.dumps(result.metrics()))
-    return 0
+    print(json.dumps(result.metrics()), flush=True)
+  else:
+    _print_summary(result)
+  if args.out is not None:
+    written = write_outputs(result, args.out, plot=not args.no_plots)
+    if not args.json:
+      print(f"  wrote {', '.join(str(p) for p in written)}")
+  return 0
+
+
+def _print_summary(result) -> None:
   m = result.metrics()
   from fesmj.scenarios import get_scenario
   print(f"fesmj compare: {result.scenario} ({get_scenario(result.scenario).description}); "
@@ -104,23 +112,20 @@ def _compare(args) -> int:
           f"{result.adaptive_max_angle_diff_deg:.3e} deg, max rel dF "
           f"{result.adaptive_max_force_rel_diff:.3e}")
   walls = ", ".join(f"{k} {v:.2f} s" for k, v in m["wall_s"].items() if v is not None)
-  print(f"  wall time: {walls}; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}")
-  if args.out is not None:
-    print(f"  wrote {args.out}/comparison.csv, metrics.json, config.json"
-          + ("" if args.no_plots else ", comparison.png"))
-  return 0
+  print(f"  wall time: {walls}; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}", flush=True)
 
 
 def _check_out_dir(out: str) -> None:
-  """Fails before any simulation if ``--out`` cannot be written."""
-  import os
+  """Creates ``--out`` and proves it writable before any simulation runs."""
+  import tempfile
   from pathlib import Path
-  path = Path(out)
-  probe = path
-  while not probe.exists():
-    probe = probe.parent
-  if not probe.is_dir() or not os.access(probe, os.W_OK):
-    raise InputError("--out", out, "a folder that exists or can be created, and is writable")
+  try:
+    Path(out).mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=out):
+      pass
+  except OSError as err:
+    raise InputError("--out", out, f"a folder that can be created and written ({err.strerror})"
+                     ) from None
 
 
 def _list(args) -> int:
