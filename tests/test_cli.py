@@ -25,6 +25,7 @@ def test_compare_json_prints_the_metrics_object(capsys):
   assert metrics["mujoco_warnings"] == {}
 
 
+@pytest.mark.slow
 def test_compare_out_writes_plot_and_time_series(tmp_path, capsys):
   out = tmp_path / "run" / "cmp"
   assert main(["compare", "--duration-s", "2.5", "--no-adaptive", "--out", str(out),
@@ -99,6 +100,7 @@ def test_a_scenario_that_leaves_the_joint_range_is_reported_not_compared(capsys)
   assert err[0].startswith("fesmj: simulation failed:") and "joint range" in err[0]
 
 
+@pytest.mark.slow
 def test_compare_all_script_prints_the_validation_table(tmp_path, capsys):
   import importlib.util
   import pathlib

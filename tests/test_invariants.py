@@ -25,6 +25,7 @@ def test_rest_at_90_degrees_without_stimulation_is_an_equilibrium(paper_plant, s
   assert np.abs(r.force_n).max() < 1e-20 and np.abs(r.stiffness_n_per_m).max() == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_constant_stimulation_settles_at_the_closed_form_equilibrium(paper_plant, stim, backend):
   p = paper_plant.params
