@@ -95,7 +95,9 @@ def test_malformed_set_arguments():
 
 
 @pytest.mark.parametrize("backend", ["mujoco", "analytic"])
-def test_divergence_stops_with_time_state_and_partial_result(paper_plant, stim, backend):
+def test_divergence_stops_with_time_state_and_partial_result(paper_plant, stim, backend,
+                                                             tmp_path, monkeypatch):
+  monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working folder
   def command(t, angle, velocity):
     return MuscleInputs(30.0, 1.0, 0.0, 0.0) if t < 0.2 else MuscleInputs(1e300, 1.0, 0.0, 0.0)
 
@@ -111,7 +113,8 @@ def test_divergence_stops_with_time_state_and_partial_result(paper_plant, stim, 
   assert partial.angle_rad[-1] == err.state["theta"]
 
 
-def test_mujoco_reset_on_a_bad_state_is_reported_not_hidden(stim):
+def test_mujoco_reset_on_a_bad_state_is_reported_not_hidden(stim, tmp_path, monkeypatch):
+  monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the working folder
   plant = fesmj.load_plant("paper")
   plant.model.dof_damping[0] = -1e6  # bypasses validation on purpose: an unstable model
   with pytest.raises(fesmj.SimulationDiverged) as info:
