@@ -19,7 +19,8 @@ from fesmj.muscle import contractile_rates, tendon_force
 from fesmj.params import Geometry, PlantParams
 
 __all__ = ["quadriceps_length", "hamstrings_length", "hamstrings_moment_arm",
-           "quadriceps_length_constant", "rhs", "rk4_step", "mechanical_energy", "STATE_NAMES"]
+           "quadriceps_length_constant", "rhs", "rk4_step", "semi_implicit_euler_step",
+           "mechanical_energy", "STATE_NAMES"]
 
 #: Names of the analytic state vector's entries, in order (paper section II-C).
 STATE_NAMES = ("k_q", "k_h", "F_q", "F_h", "theta", "omega")
@@ -103,6 +104,27 @@ def rk4_step(x: Sequence[float], u: Sequence[float], h: float, params: PlantPara
   k4 = rhs(0.0, x4, u, params)
   return [xi + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
           for xi, a, b, c, d in zip(x, k1, k2, k3, k4)]
+
+
+def semi_implicit_euler_step(x: Sequence[float], u: Sequence[float], h: float,
+                             params: PlantParams, implicit_damping: bool = True) -> list[float]:
+  """One step of MuJoCo's Euler integrator with ``u`` held (and of implicit, implicitfast).
+
+  MuJoCo's Euler (mj_Euler, then mj_advance): activations explicit, act += h act_dot; velocity
+  with the joint damping implicit (``eulerdamp``, on by default),
+  omega += h tau / (I + h F_v), tau the total torque of :func:`rhs`; position with the new
+  velocity, theta += h omega_next. MuJoCo's implicit and implicitfast integrators take the
+  same step on this plant: the only velocity derivative of its smooth force is the damping
+  (the muscle force is -F_c, a state, and one hinge has no Coriolis term).
+  """
+  dx = rhs(0.0, x, u, params)
+  acc = dx[5]
+  if implicit_damping:
+    inertia = params.body.inertia_kgm2
+    acc *= inertia / (inertia + h * params.joint.damping_nms)
+  omega = x[5] + h * acc
+  return [x[0] + h * dx[0], x[1] + h * dx[1], x[2] + h * dx[2], x[3] + h * dx[3],
+          x[4] + h * omega, omega]
 
 
 def mechanical_energy(theta: float, omega: float, params: PlantParams) -> float:

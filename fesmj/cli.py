@@ -40,6 +40,7 @@ def _positive_float(name: str):
 
 
 def _build_parser() -> argparse.ArgumentParser:
+  from fesmj.model import INTEGRATORS
   from fesmj.params import PRESET_NAMES
   from fesmj.scenarios import DEFAULT_SCENARIO, SCENARIOS
 
@@ -60,6 +61,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="simulated time in s (default: the scenario's)")
   cmp.add_argument("--timestep-s", type=_positive_float("--timestep-s"), default=None,
                    help="physics step in s (default: the MJCF's 1e-4)")
+  cmp.add_argument("--integrator", choices=INTEGRATORS, default=None,
+                   help="MuJoCo integrator (default: the MJCF's RK4); the twin takes the same "
+                        "fixed step")
   cmp.add_argument("--no-adaptive", action="store_true",
                    help="skip the adaptive solve_ivp reference run")
   cmp.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
@@ -82,7 +86,7 @@ def _compare(args) -> int:
     _check_out_dir(args.out)
   result = compare(args.scenario, preset=args.preset, overrides=overrides,
                    duration_s=args.duration_s, timestep_s=args.timestep_s,
-                   adaptive=not args.no_adaptive)
+                   integrator=args.integrator, adaptive=not args.no_adaptive)
   # Print first: if writing the files fails, the numbers are not lost.
   if args.json:
     print(json.dumps(result.metrics()), flush=True)

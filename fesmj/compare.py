@@ -84,8 +84,8 @@ def angle_and_force_differences(a: SimResult, b: SimResult) -> tuple[float, floa
 
 def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
             overrides: Mapping[str, Any] | None = None, duration_s: float | None = None,
-            timestep_s: float | None = None, adaptive: bool = True,
-            record_every: int = 1) -> Comparison:
+            timestep_s: float | None = None, integrator: str | None = None,
+            adaptive: bool = True, record_every: int = 1) -> Comparison:
   """Runs MuJoCo, the fixed-step twin and (optionally) the adaptive twin on a scenario.
 
   Args:
@@ -95,13 +95,15 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
       scenario, the rest to the plant.
     duration_s: simulated time (s); default the scenario's.
     timestep_s: physics step (s); default the MJCF's 1e-4 s.
+    integrator: MuJoCo integrator (``RK4`` default, ``Euler``, ``implicitfast``, ``implicit``);
+      the twin takes the same fixed step.
     adaptive: also run the adaptive solve_ivp reference.
     record_every: keep every n-th step in the runs (metrics use the kept steps).
   """
   plant_over, stim_over, scen_over = split_overrides(overrides or {})
   stim = StimulationParams().with_overrides(stim_over)
   scen = get_scenario(scenario).with_overrides(scen_over).resolved(stim)
-  plant = load_plant(preset, plant_over, timestep_s=timestep_s)
+  plant = load_plant(preset, plant_over, timestep_s=timestep_s, integrator=integrator)
   duration = scen.duration_s if duration_s is None else duration_s
   source = open_loop(scen.command)
   kwargs = dict(duration_s=duration, record_every=record_every,
@@ -121,7 +123,7 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
                     adaptive_max_angle_diff_deg=ad_a, adaptive_max_force_rel_diff=ad_f,
                     mujoco=mj, analytic=an, adaptive=ad,
                     config=run_config(scen, preset, dict(overrides or {}), plant.params, stim,
-                                      duration, plant.timestep_s, adaptive))
+                                      duration, plant.timestep_s, plant.integrator, adaptive))
 
 
 def _plain(value: Any) -> Any:
@@ -138,7 +140,7 @@ def _plain(value: Any) -> Any:
 
 
 def run_config(scenario: OpenLoopScenario, preset: str, overrides: dict, params: PlantParams,
-               stim: StimulationParams, duration_s: float, timestep_s: float,
+               stim: StimulationParams, duration_s: float, timestep_s: float, integrator: str,
                adaptive: bool) -> dict[str, Any]:
   """Everything needed to rerun a comparison, with the versions that produced it."""
   import platform
@@ -149,11 +151,11 @@ def run_config(scenario: OpenLoopScenario, preset: str, overrides: dict, params:
   import fesmj
   return dict(
       command=["fesmj", "compare", scenario.name, "--preset", preset, "--duration-s",
-               repr(duration_s), "--timestep-s", repr(timestep_s)]
+               repr(duration_s), "--timestep-s", repr(timestep_s), "--integrator", integrator]
       + [a for k, v in overrides.items() for a in ("--set", f"{k}={v}")]
       + ([] if adaptive else ["--no-adaptive"]),
       preset=preset, overrides={k: str(v) for k, v in overrides.items()},
-      duration_s=duration_s, timestep_s=timestep_s,
+      duration_s=duration_s, timestep_s=timestep_s, integrator=integrator,
       scenario=_plain(scenario), plant=_plain(params), stimulation=_plain(stim),
       versions=dict(fesmj=fesmj.__version__, mujoco=mujoco.__version__, numpy=np.__version__,
                     scipy=scipy.__version__, python=platform.python_version()))

@@ -23,7 +23,7 @@ from fesmj.params import (BODY_PRESETS, Geometry, JointParams, MuscleParams,
                           PlantParams, ShankBody)
 
 __all__ = ["Plant", "models_dir", "model_path", "load_plant", "read_plant_params",
-           "MUSCLE_NAMES", "JOINT_NAME"]
+           "MUSCLE_NAMES", "JOINT_NAME", "INTEGRATORS"]
 
 #: Actuator (and tendon) names of the two muscles, in the order fesmj uses everywhere.
 MUSCLE_NAMES = ("quadriceps", "hamstrings")
@@ -75,7 +75,15 @@ class Plant:
 
   @property
   def integrator(self) -> str:
-    return mujoco.mjtIntegrator(self.model.opt.integrator).name.removeprefix("mjINT_")
+    """MuJoCo's integrator, spelled as in MJCF (``RK4``, ``Euler``, ``implicitfast``, ...)."""
+    name = mujoco.mjtIntegrator(self.model.opt.integrator).name.removeprefix("mjINT_")
+    return {"EULER": "Euler", "IMPLICIT": "implicit", "IMPLICITFAST": "implicitfast"}.get(name,
+                                                                                       name)
+
+  @property
+  def euler_damping_implicit(self) -> bool:
+    """Whether MuJoCo's Euler treats the joint damping implicitly (``eulerdamp``, default on)."""
+    return not self.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
 
 
 def _radial(point: np.ndarray, anchor: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -205,8 +213,13 @@ def check_muscle_actuators(model: mujoco.MjModel) -> None:
       raise InputError(f"MJCF actuator {name}", "transmission", f"the tendon {name} with gear 1")
 
 
+#: MuJoCo integrators the analytic twin reproduces step for step (fesmj.analytic).
+INTEGRATORS = ("RK4", "Euler", "implicitfast", "implicit")
+
+
 def load_plant(preset: str = "paper", overrides: Mapping[str, Any] | None = None, *,
-               scene: bool = False, timestep_s: float | None = None) -> Plant:
+               scene: bool = False, timestep_s: float | None = None,
+               integrator: str | None = None) -> Plant:
   """Compiles the knee for a body preset with dotted plant overrides applied.
 
   Args:
@@ -214,6 +227,7 @@ def load_plant(preset: str = "paper", overrides: Mapping[str, Any] | None = None
     overrides: dotted plant overrides, e.g. ``{"body.mass_kg": 3.2, "joint.damping_nms": 0}``.
     scene: compile the scene (floor, lights, cameras) instead of the bare plant.
     timestep_s: physics step (s); default the MJCF's 1e-4 s (paper section IV).
+    integrator: one of :data:`INTEGRATORS`; default the MJCF's RK4.
 
   Raises:
     InputError: unknown preset, malformed or out-of-range override.
@@ -230,6 +244,10 @@ def load_plant(preset: str = "paper", overrides: Mapping[str, Any] | None = None
     if not (isinstance(timestep_s, (int, float)) and math.isfinite(timestep_s) and timestep_s > 0):
       raise InputError("timestep_s", timestep_s, "a finite step > 0 s")
     spec.option.timestep = float(timestep_s)
+  if integrator is not None:
+    if integrator not in INTEGRATORS:
+      raise InputError("integrator", integrator, f"one of {', '.join(INTEGRATORS)}")
+    spec.option.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
   with callbacks_suspended():
     model = spec.compile()
   check_muscle_actuators(model)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 import time
 from typing import Callable, Protocol, Sequence
@@ -173,18 +174,26 @@ class _MujocoStepper:
 
 
 class _AnalyticStepper:
-  """Fixed-step RK4 of :func:`fesmj.analytic.rhs`, the tableau of MuJoCo's RK4."""
+  """Fixed steps of :func:`fesmj.analytic.rhs` with the plant's MuJoCo integrator: RK4 (the
+  same tableau) or MuJoCo's semi-implicit Euler (Euler, implicit, implicitfast)."""
 
-  def __init__(self, params: PlantParams, timestep_s: float, initial: KneeState):
-    self.params = params
-    self.h = timestep_s
+  def __init__(self, plant: Plant, initial: KneeState):
+    self.params = plant.params
+    self.h = plant.timestep_s
     self.x = initial.as_vector()
+    if plant.integrator == "RK4":
+      self._step = analytic.rk4_step
+    elif plant.integrator in ("Euler", "implicit", "implicitfast"):
+      implicit = plant.euler_damping_implicit or plant.integrator != "Euler"
+      self._step = functools.partial(analytic.semi_implicit_euler_step, implicit_damping=implicit)
+    else:
+      raise InputError("integrator", plant.integrator, "RK4, Euler, implicit or implicitfast")
 
   def state(self) -> list[float]:
     return list(self.x)
 
   def step(self, u: Sequence[float]) -> bool:
-    self.x = analytic.rk4_step(self.x, u, self.h, self.params)
+    self.x = self._step(self.x, u, self.h, self.params)
     return True
 
   def warnings(self) -> dict[str, int]:
@@ -242,7 +251,7 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
   if backend is Backend.MUJOCO:
     stepper = _MujocoStepper(plant, initial)
   else:
-    stepper = _AnalyticStepper(params, h, initial)
+    stepper = _AnalyticStepper(plant, initial)
   lo, hi = params.range_rad
   rows: list[tuple] = []
   x = stepper.state()

@@ -80,3 +80,43 @@ def test_fixed_step_paths_converge_at_fourth_order(stim):
     e = [np.abs(angles[backend, h] - ref).max() for h in steps[:-1]]
     assert e[0] / e[1] > 12 and e[1] / e[2] > 12, (backend, e)
     assert e[2] < 1e-9
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "implicitfast", "implicit"])
+def test_the_twin_follows_mujocos_other_integrators_step_for_step(integrator):
+  c = compare("alternating", integrator=integrator, duration_s=2.5, adaptive=False)
+  assert c.integrator == integrator
+  assert c.max_angle_diff_deg <= 1e-10 and c.max_force_rel_diff <= 1e-10
+
+
+def test_euler_without_implicit_damping_is_followed_too(stim):
+  import mujoco
+  plant = fesmj.load_plant("paper", integrator="Euler")
+  plant.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+  assert not plant.euler_damping_implicit
+  scen = get_scenario("alternating").resolved(stim)
+  runs = [fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=2.5, backend=b,
+                         control_period_steps=10) for b in ("mujoco", "analytic")]
+  assert angle_and_force_differences(*runs)[0] <= 1e-10
+  default = fesmj.simulate(fesmj.load_plant("paper", integrator="Euler"), stim,
+                           open_loop(scen.command), duration_s=2.5, backend="analytic",
+                           control_period_steps=10)
+  assert angle_and_force_differences(runs[1], default)[0] > 1e-8  # the flag matters
+
+
+def test_euler_paths_converge_at_first_order(stim):
+  scen = get_scenario("quad_burst").resolved(stim)
+  period, steps = 4e-3, (4e-4, 2e-4, 1e-4, 1.25e-5)
+  angles = {}
+  for h in steps:
+    plant = fesmj.load_plant("paper", timestep_s=h, integrator="Euler")
+    for backend in ("mujoco", "analytic"):
+      r = fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=1.0, backend=backend,
+                         control_period_steps=int(round(period / h)),
+                         record_every=int(round(period / h)))
+      angles[backend, h] = r.angle_rad
+  for backend in ("mujoco", "analytic"):
+    ref = angles[backend, steps[-1]]
+    e = [np.abs(angles[backend, h] - ref).max() for h in steps[:-1]]
+    # First order: e(h) ~ c (h - h_ref), so the ratios are 3.875/1.875 = 2.07 and 2.14.
+    assert 1.7 < e[0] / e[1] < 2.6 and 1.7 < e[1] / e[2] < 2.6, (backend, e)
