@@ -78,12 +78,12 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _compare(args) -> int:
-  from fesmj.compare import compare, write_outputs
+  from fesmj.compare import compare, prepare_out_dir, write_outputs
   from fesmj.params import parse_override_args
 
   overrides = parse_override_args(args.overrides)
   if args.out is not None:
-    _check_out_dir(args.out)
+    prepare_out_dir(args.out)  # fail before simulating, not after
   result = compare(args.scenario, preset=args.preset, overrides=overrides,
                    duration_s=args.duration_s, timestep_s=args.timestep_s,
                    integrator=args.integrator, adaptive=not args.no_adaptive)
@@ -117,19 +117,6 @@ def _print_summary(result) -> None:
           f"{result.adaptive_max_force_rel_diff:.3e}")
   walls = ", ".join(f"{k} {v:.2f} s" for k, v in m["wall_s"].items() if v is not None)
   print(f"  wall time: {walls}; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}", flush=True)
-
-
-def _check_out_dir(out: str) -> None:
-  """Creates ``--out`` and proves it writable before any simulation runs."""
-  import tempfile
-  from pathlib import Path
-  try:
-    Path(out).mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryFile(dir=out):
-      pass
-  except OSError as err:
-    raise InputError("--out", out, f"a folder that can be created and written ({err.strerror})"
-                     ) from None
 
 
 def _list(args) -> int:

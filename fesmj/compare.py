@@ -29,7 +29,8 @@ from fesmj.scenarios import DEFAULT_SCENARIO, OpenLoopScenario, get_scenario
 from fesmj.simulate import (Backend, SimResult, open_loop, period_to_steps, simulate,
                              simulate_adaptive)
 
-__all__ = ["Comparison", "compare", "angle_and_force_differences", "write_outputs"]
+__all__ = ["Comparison", "compare", "angle_and_force_differences", "prepare_out_dir",
+           "write_outputs"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +178,19 @@ def _atomic_write(path: Path, write) -> None:
     raise
 
 
+def prepare_out_dir(out_dir: str | os.PathLike) -> Path:
+  """Creates the output folder and proves it writable (a probe file), else InputError."""
+  out = Path(out_dir)
+  try:
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryFile(dir=out):
+      pass
+  except OSError as err:
+    raise InputError("--out", str(out_dir),
+                     f"a folder that can be created and written ({err.strerror})") from None
+  return out
+
+
 def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s: float = 1e-3,
                   plot: bool = True) -> list[Path]:
   """Writes ``comparison.csv``, ``metrics.json``, ``config.json`` and ``comparison.png``.
@@ -188,13 +202,7 @@ def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s
   ``force_q_analytic_n``, ``force_h_mujoco_n``, ``force_h_analytic_n``, ``current_q_ma``,
   ``current_h_ma``, ``alpha_q``, ``alpha_h``.
   """
-  out = Path(out_dir)
-  try:
-    out.mkdir(parents=True, exist_ok=True)
-  except OSError as err:
-    raise InputError("--out", str(out), f"a folder that can be created ({err.strerror})") from None
-  if not os.access(out, os.W_OK):
-    raise InputError("--out", str(out), "a writable folder")
+  out = prepare_out_dir(out_dir)
   mj, an, ad = result.mujoco, result.analytic, result.adaptive
   stride = max(1, int(round(csv_every_s / (mj.time_s[1] - mj.time_s[0]))))
   rows = slice(None, None, stride)

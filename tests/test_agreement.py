@@ -59,25 +59,29 @@ def test_adaptive_reference_error_shrinks_with_its_tolerance(paper_plant, stim):
   assert errors[2] < 1e-5  # deg
 
 
-def test_fixed_step_paths_converge_at_fourth_order(stim):
-  """Both fixed-step paths against a fine reference: error ratio near 2^4 = 16 per halving.
+def _convergence_errors(stim, integrator, steps, duration_s):
+  """Max angle error per step size against the last (finest) step, for both backends.
 
   The command is sampled every 4 ms at every step size, so all runs see the same input.
   """
   scen = get_scenario("quad_burst").resolved(stim)
   period = 4e-3
-  steps = (4e-3, 2e-3, 1e-3, 1.25e-4)
   angles = {}
   for h in steps:
-    plant = fesmj.load_plant("paper", timestep_s=h)
+    plant = fesmj.load_plant("paper", timestep_s=h, integrator=integrator)
     for backend in ("mujoco", "analytic"):
-      r = fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=1.5, backend=backend,
-                         control_period_steps=int(round(period / h)),
+      r = fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=duration_s,
+                         backend=backend, control_period_steps=int(round(period / h)),
                          record_every=int(round(period / h)))
       angles[backend, h] = r.angle_rad
-  for backend in ("mujoco", "analytic"):
-    ref = angles[backend, steps[-1]]
-    e = [np.abs(angles[backend, h] - ref).max() for h in steps[:-1]]
+  return {backend: [np.abs(angles[backend, h] - angles[backend, steps[-1]]).max()
+                    for h in steps[:-1]] for backend in ("mujoco", "analytic")}
+
+
+def test_fixed_step_paths_converge_at_fourth_order(stim):
+  """Both fixed-step paths against a fine reference: error ratio near 2^4 = 16 per halving."""
+  errors = _convergence_errors(stim, "RK4", (4e-3, 2e-3, 1e-3, 1.25e-4), 1.5)
+  for backend, e in errors.items():
     assert e[0] / e[1] > 12 and e[1] / e[2] > 12, (backend, e)
     assert e[2] < 1e-9
 
@@ -105,18 +109,7 @@ def test_euler_without_implicit_damping_is_followed_too(stim):
 
 
 def test_euler_paths_converge_at_first_order(stim):
-  scen = get_scenario("quad_burst").resolved(stim)
-  period, steps = 4e-3, (4e-4, 2e-4, 1e-4, 1.25e-5)
-  angles = {}
-  for h in steps:
-    plant = fesmj.load_plant("paper", timestep_s=h, integrator="Euler")
-    for backend in ("mujoco", "analytic"):
-      r = fesmj.simulate(plant, stim, open_loop(scen.command), duration_s=1.0, backend=backend,
-                         control_period_steps=int(round(period / h)),
-                         record_every=int(round(period / h)))
-      angles[backend, h] = r.angle_rad
-  for backend in ("mujoco", "analytic"):
-    ref = angles[backend, steps[-1]]
-    e = [np.abs(angles[backend, h] - ref).max() for h in steps[:-1]]
+  errors = _convergence_errors(stim, "Euler", (4e-4, 2e-4, 1e-4, 1.25e-5), 1.0)
+  for backend, e in errors.items():
     # First order: e(h) ~ c (h - h_ref), so the ratios are 3.875/1.875 = 2.07 and 2.14.
     assert 1.7 < e[0] / e[1] < 2.6 and 1.7 < e[1] / e[2] < 2.6, (backend, e)

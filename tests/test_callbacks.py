@@ -37,10 +37,7 @@ def test_restored_when_the_block_raises(paper_plant):
 
 
 def test_restores_a_foreign_callback_that_was_there_before(paper_plant):
-  calls = []
-
   def foreign(m, d, i):
-    calls.append(i)
     return 0.0
 
   mujoco.set_mjcb_act_dyn(foreign)
