@@ -1,7 +1,100 @@
-"""Controllers for the fesmj knee (HOSM with co-contraction and baselines: later work).
+"""Controllers for the fesmj knee: the paper's HOSM law with co-contraction, and baselines.
 
-A controller will get its parameters at construction, offer ``reset()``, and map
-(time, measured angle and velocity, reference) to a :class:`fesmj.StimulationCommand`; it never
-touches MuJoCo data (STYLE.md principle 6). The simulation loop in :mod:`fesmj.simulate`
-already samples a command source at an integer number of physics steps and holds it.
+A controller gets its parameters at construction, offers ``reset()``, and maps (time, measured
+angle and velocity, reference angle and velocity) to a :class:`fesmj.StimulationCommand`; it never
+touches MuJoCo data (STYLE.md principle 6). See :mod:`controllers.base` for the interface and the
+allocation, :mod:`controllers.hosm` for the paper's law, :mod:`controllers.baselines` for the
+others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides.
 """
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping
+
+from controllers.base import (CoContraction, CoContractionParams, Controller, ControlSignals,
+                              make_params, sliding_variable)
+from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
+                                   SuperTwisting, SuperTwistingParams)
+from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
+from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
+from fesmj.errors import InputError
+from fesmj.params import PlantParams, StimulationParams
+
+__all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams",
+           "PrescribedConvergence", "HOSMParams", "Differentiator", "SuperTwisting",
+           "SuperTwistingParams", "FeedforwardMode", "FeedforwardParams",
+           "InverseModelFeedforward", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
+           "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
+           "sliding_variable", "controller_parameter_rows"]
+
+CONTROLLERS: dict[str, type[Controller]] = {
+    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID)}
+DEFAULT_CONTROLLER = "hosm"
+#: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
+#: samples at every physics step of the MJCF's 1e-4 s.
+DEFAULT_PERIOD_S = 1e-4
+
+
+def _controller_class(name: str) -> type[Controller]:
+  try:
+    return CONTROLLERS[name]
+  except KeyError:
+    raise InputError("--controller", name, f"one of {', '.join(CONTROLLERS)}") from None
+
+
+def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any] | None = None,
+                    *, stim: StimulationParams, period_s: float | None = None,
+                    allocation: CoContractionParams | None = None, reference: Any = None,
+                    plant: PlantParams | None = None) -> Controller:
+  """Builds controller ``name`` from its default gains with ``ctrl.*`` overrides.
+
+  Args:
+    name: one of :data:`CONTROLLERS` (``hosm``, ``super_twisting``, ``smc``, ``pid``).
+    overrides: keys without the ``ctrl.`` prefix: a field of the law's record (e.g.
+      ``convergence_gain``), of :class:`CoContractionParams` (``xi_q``, ``xi_h``, ``u_nom``,
+      ``pulse_width_us``), of :class:`FeedforwardParams` (``feedforward``,
+      ``feedforward_lead_s``, ``feedforward_accel_step_s``), or ``period_s`` (s).
+    stim: the stimulation (I_max of the allocation; recruitment for a feedforward).
+    period_s: sampling period (s) when not overridden; default :data:`DEFAULT_PERIOD_S`.
+    allocation: the co-contraction record the overrides apply to (default: its defaults;
+      a scenario such as ``onoff`` passes xi = 0).
+    reference, plant: the reference and plant parameters an inverse-model feedforward needs.
+  """
+  cls = _controller_class(name)
+  groups = {"law": cls.params_type, "alloc": CoContractionParams, "ff": FeedforwardParams}
+  fields = {key: {f.name for f in dataclasses.fields(t)} for key, t in groups.items()}
+  split: dict[str, dict[str, Any]] = {key: {} for key in groups}
+  period = period_s if period_s is not None else DEFAULT_PERIOD_S
+  for key, value in (overrides or {}).items():
+    group = next((g for g, names in fields.items() if key in names), None)
+    if group is not None:
+      split[group][key] = value
+    elif key == "period_s":
+      try:
+        period = float(value)
+      except (TypeError, ValueError):
+        raise InputError("ctrl.period_s", value, "a number (s)") from None
+    else:
+      allowed = ", ".join(sorted(set().union(*fields.values()) | {"period_s"}))
+      raise InputError(f"ctrl.{key}", value, f"a key of the {name} controller: {allowed}")
+  params = make_params(cls.params_type, split["law"])
+  alloc = make_params(CoContractionParams, split["alloc"], base=allocation)
+  ff_params = make_params(FeedforwardParams, split["ff"])
+  feedforward = None
+  if ff_params.feedforward is FeedforwardMode.INVERSE_MODEL:
+    if reference is None or plant is None:
+      raise InputError("ctrl.feedforward", ff_params.feedforward.value,
+                       "none, unless a reference and the plant are given")
+    feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
+                                          pulse_width_us=alloc.pulse_width_us, params=ff_params)
+  return cls(params, CoContraction(alloc, stim.max_current_ma), period, feedforward=feedforward)
+
+
+def controller_parameter_rows(name: str) -> list[tuple[str, Any, str, str]]:
+  """(``ctrl.`` key, default, unit, source) of a controller's law and of the allocation."""
+  from fesmj.params import parameter_rows
+  cls = _controller_class(name)
+  return (parameter_rows(cls.params_type(), "ctrl.")
+          + parameter_rows(CoContractionParams(), "ctrl.")
+          + parameter_rows(FeedforwardParams(), "ctrl."))

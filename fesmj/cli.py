@@ -1,6 +1,8 @@
 """The ``fesmj`` command line: a thin shell over the library.
 
     fesmj compare [SCENARIO] [--json] [--out DIR] [--preset NAME] [--set KEY=VALUE ...]
+    fesmj run [SCENARIO | --reference FILE] [--controller NAME] [--backend mujoco|analytic]
+              [--json] [--out DIR] [--no-plots] [--preset NAME] [--set KEY=VALUE ...]
     fesmj list
 
 Errors in the input print one line, ``fesmj: error: ...``, and exit with status 2; a diverging
@@ -71,10 +73,99 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="also write comparison.csv, metrics.json, config.json and comparison.png "
                         "into DIR")
   cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
+  _add_run_parser(sub)
   lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
   lst.add_argument("--preset", default="paper", help="show parameter values of this preset")
   lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
   return parser
+
+
+def _add_run_parser(sub) -> None:
+  import controllers
+  from fesmj.model import INTEGRATORS
+  from fesmj.params import PRESET_NAMES
+  from fesmj.tracking import DEFAULT_SCENARIO, SCENARIOS
+
+  run = sub.add_parser(
+      "run", help="closed-loop run: a controller tracks a reference (the paper's experiments)",
+      description="Runs a controller on the knee (MuJoCo, or the analytic twin) tracking a "
+                  "scenario's reference or a CSV file's, and prints its metrics.")
+  run.add_argument("scenario", nargs="?", default=None,
+                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO}); omit with "
+                        "--reference")
+  run.add_argument("--reference", default=None, metavar="FILE",
+                   help="track the reference in FILE, a CSV with columns time_s,angle_deg "
+                        "(knee flexion, deg)")
+  run.add_argument("--controller", default=controllers.DEFAULT_CONTROLLER,
+                   help=f"one of {', '.join(controllers.CONTROLLERS)} "
+                        f"(default {controllers.DEFAULT_CONTROLLER})")
+  run.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
+  run.add_argument("--preset", default="paper", help=f"body preset: {', '.join(PRESET_NAMES)}")
+  run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a parameter: ctrl.* (controller, e.g. ctrl.xi_q=0.3, "
+                        "ctrl.period_s=1e-3), stim.*, scenario.* (e.g. scenario.time_scale=4), "
+                        "or a plant field (repeatable; fesmj list shows all)")
+  run.add_argument("--duration-s", type=_positive_float("--duration-s"), default=None,
+                   help="simulated time in s (default: the scenario's)")
+  run.add_argument("--timestep-s", type=_positive_float("--timestep-s"), default=None,
+                   help="physics step in s (default: the MJCF's 1e-4)")
+  run.add_argument("--integrator", choices=INTEGRATORS, default=None,
+                   help="MuJoCo integrator (default: the MJCF's RK4)")
+  run.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+  run.add_argument("--out", default=None, metavar="DIR",
+                   help="write timeseries.csv, config.json, run.png and metrics.json into DIR")
+  run.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
+
+
+def _run(args) -> int:
+  from fesmj.params import parse_override_args
+  from fesmj.run_outputs import write_failure, write_run_outputs
+  from fesmj.tracking import run_tracking
+
+  overrides = parse_override_args(args.overrides)
+  if args.out is not None:
+    from fesmj.compare import prepare_out_dir
+    prepare_out_dir(args.out)  # fail before simulating, not after
+  try:
+    run = run_tracking(args.scenario, controller=args.controller, backend=args.backend,
+                       preset=args.preset, overrides=overrides, duration_s=args.duration_s,
+                       reference_csv=args.reference, timestep_s=args.timestep_s,
+                       integrator=args.integrator, progress=not args.json)
+  except SimulationError as err:
+    if args.out is not None:
+      written = write_failure(err, args.out, ["fesmj", "run", *sys.argv[2:]])
+      print(f"fesmj: kept the partial run in {', '.join(str(p) for p in written)}",
+            file=sys.stderr)
+    raise
+  if args.json:
+    print(json.dumps(run.metrics), flush=True)
+  else:
+    _print_run_summary(run)
+  if args.out is not None:
+    written = write_run_outputs(run, args.out, plot=not args.no_plots)
+    if not args.json:
+      print(f"  wrote {', '.join(str(p) for p in written)}")
+  return 0
+
+
+def _print_run_summary(run) -> None:
+  m = run.metrics
+
+  def fmt(values, unit):
+    return ", ".join("never" if v is None else f"{v:.2f}" for v in values) + f" {unit}"
+
+  print(f"fesmj run: {m['scenario']} ({run.scenario.description}); controller "
+        f"{m['controller']} on {m['backend']}, preset {m['preset']}; {m['duration_s']:g} s")
+  print(f"  error: RMS {m['rms_error_deg']:.3f} deg, max {m['max_abs_error_deg']:.3f} deg"
+        + (f" (from t = {m['evaluation_start_s']:g} s)" if m["evaluation_start_s"] else ""))
+  if m["settle_time_s"]:
+    print(f"  settle time per step (|e| within 2 deg): {fmt(m['settle_time_s'], 's')}")
+    print(f"  hold RMS error (last 1.5 s of each hold): {fmt(m['hold_rms_error_deg'], 'deg')}")
+  i, q = m["max_current_ma"], m["charge_mc"]
+  print(f"  peak current: quadriceps {i['quadriceps']:.1f} mA, hamstrings {i['hamstrings']:.1f} "
+        f"mA; charge: quadriceps {q['quadriceps']:.3f} mC, hamstrings {q['hamstrings']:.3f} mC")
+  print(f"  wall time {m['wall_s']:.2f} s; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}",
+        flush=True)
 
 
 def _compare(args) -> int:
@@ -140,7 +231,29 @@ def _list(args) -> int:
     print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
   print("  scenario.quad_ma, scenario.ham_ma (mA), scenario.pulse_width_us (us), "
         "scenario.duration_s, scenario.control_period_s (s)")
+  _list_run(args)
   return 0
+
+
+def _list_run(args) -> None:
+  import controllers
+  from fesmj.tracking import DEFAULT_SCENARIO, SCENARIOS
+  print("closed-loop scenarios (fesmj run SCENARIO):")
+  for name, make in SCENARIOS.items():
+    s = make()
+    mark = " (default)" if name == DEFAULT_SCENARIO else ""
+    print(f"  {name:12s} {s.description}; {s.duration_s:.3g} s{mark}")
+  print("  reference    any CSV with columns time_s,angle_deg (fesmj run --reference FILE)")
+  print("  scenario.duration_s (s); gait: scenario.time_scale (-), scenario.strides (-), "
+        "scenario.offset_deg (deg)")
+  for name in controllers.CONTROLLERS:
+    mark = " (default)" if name == controllers.DEFAULT_CONTROLLER else ""
+    print(f"controller {name}{mark} (fesmj run --controller {name} --set ctrl.KEY=VALUE):")
+    for key, value, unit, source in controllers.controller_parameter_rows(name):
+      shown = f"{value:.6g}" if isinstance(value, float) else str(value)
+      text = source if args.sources else source.split("]")[0] + "]"
+      print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
+    print(f"  {'ctrl.period_s':38s} {controllers.DEFAULT_PERIOD_S:>10g} {'s':10s} [paper]")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -153,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
   try:
     if args.command == "compare":
       return _compare(args)
+    if args.command == "run":
+      return _run(args)
     return _list(args)
   except InputError as err:
     print(f"fesmj: error: {err}", file=sys.stderr)

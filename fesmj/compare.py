@@ -30,7 +30,7 @@ from fesmj.simulate import (Backend, SimResult, open_loop, period_to_steps, simu
                              simulate_adaptive)
 
 __all__ = ["Comparison", "compare", "angle_and_force_differences", "prepare_out_dir",
-           "write_outputs"]
+           "write_outputs", "plain", "atomic_write"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,14 +127,14 @@ def compare(scenario: str = DEFAULT_SCENARIO, *, preset: str = "paper",
                                       duration, plant.timestep_s, plant.integrator, adaptive))
 
 
-def _plain(value: Any) -> Any:
+def plain(value: Any) -> Any:
   """JSON-ready copy of a record: dataclasses to dicts, enums to their values."""
   if dataclasses.is_dataclass(value):
-    return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
   if isinstance(value, (list, tuple)):
-    return [_plain(v) for v in value]
+    return [plain(v) for v in value]
   if isinstance(value, dict):
-    return {k: _plain(v) for k, v in value.items()}
+    return {k: plain(v) for k, v in value.items()}
   if isinstance(value, enum.Enum):
     return value.value
   return value
@@ -157,12 +157,12 @@ def run_config(scenario: OpenLoopScenario, preset: str, overrides: dict, params:
       + ([] if adaptive else ["--no-adaptive"]),
       preset=preset, overrides={k: str(v) for k, v in overrides.items()},
       duration_s=duration_s, timestep_s=timestep_s, integrator=integrator,
-      scenario=_plain(scenario), plant=_plain(params), stimulation=_plain(stim),
+      scenario=plain(scenario), plant=plain(params), stimulation=plain(stim),
       versions=dict(fesmj=fesmj.__version__, mujoco=mujoco.__version__, numpy=np.__version__,
                     scipy=scipy.__version__, python=platform.python_version()))
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
   """Writes through a temporary file in the same folder, then renames: never a half file."""
   fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
   try:
@@ -227,17 +227,17 @@ def write_outputs(result: Comparison, out_dir: str | os.PathLike, *, csv_every_s
 
   written = []
   path = out / "comparison.csv"
-  _atomic_write(path, write_csv)
+  atomic_write(path, write_csv)
   written.append(path)
   path = out / "metrics.json"
-  _atomic_write(path, lambda f: f.write(json.dumps(result.metrics(), indent=2).encode()))
+  atomic_write(path, lambda f: f.write(json.dumps(result.metrics(), indent=2).encode()))
   written.append(path)
   path = out / "config.json"
-  _atomic_write(path, lambda f: f.write(json.dumps(result.config, indent=2).encode()))
+  atomic_write(path, lambda f: f.write(json.dumps(result.config, indent=2).encode()))
   written.append(path)
   if plot:
     path = out / "comparison.png"
-    _atomic_write(path, lambda f: _plot(result, f))
+    atomic_write(path, lambda f: _plot(result, f))
     written.append(path)
   return written
 

@@ -26,6 +26,7 @@ __all__ = [
     "Geometry", "ShankBody", "JointParams", "MuscleParams", "PlantParams", "StimulationMode",
     "RecruitmentShape", "StimulationParams", "BODY_PRESETS", "PRESET_NAMES", "DYNPRM_SLOTS",
     "winter_segment_ratios", "split_overrides", "parse_override_args", "parameter_rows",
+    "quantity", "documented", "validate_fields", "apply_overrides",
 ]
 
 
@@ -418,19 +419,36 @@ def parse_override_args(items: list[str] | tuple[str, ...]) -> dict[str, str]:
   return result
 
 
-def split_overrides(overrides: Mapping[str, Any]) -> tuple[dict, dict, dict]:
-  """Splits dotted overrides into (plant, stimulation, scenario) groups by their prefix."""
-  plant, stim, scenario = {}, {}, {}
+def split_overrides(overrides: Mapping[str, Any],
+                    sections: tuple[str, ...] = ("stim", "scenario")) -> tuple[dict, ...]:
+  """Splits dotted overrides by their prefix into (plant, *sections) groups.
+
+  ``sections`` are the prefixes that are not plant fields (``stim`` and ``scenario`` by
+  default; ``fesmj run`` adds ``ctrl``). Each group's keys lose their prefix.
+  """
+  plant: dict[str, Any] = {}
+  groups: dict[str, dict[str, Any]] = {name: {} for name in sections}
   plant_heads = {f.name for f in dataclasses.fields(PlantParams)}
   for key, value in overrides.items():
-    head = key.partition(".")[0]
-    if head not in plant_heads | {"stim", "scenario"}:
-      allowed = ", ".join(sorted(plant_heads) + ["stim", "scenario"])
+    head, _, rest = key.partition(".")
+    if head not in plant_heads and head not in groups:
+      allowed = ", ".join(sorted(plant_heads) + list(sections))
       raise InputError(key, value, f"a key starting with one of {allowed} (fesmj list shows all)")
-    if key.startswith("stim."):
-      stim[key[len("stim."):]] = value
-    elif key.startswith("scenario."):
-      scenario[key[len("scenario."):]] = value
+    if head in groups:
+      if not rest:
+        raise InputError(key, value, f"{head}.FIELD=VALUE (fesmj list shows the fields)")
+      groups[head][rest] = value
     else:
       plant[key] = value
-  return plant, stim, scenario
+  return (plant, *groups.values())
+
+
+# Public names of the record helpers, for records defined outside this module (controllers).
+quantity = _q
+documented = _documented
+validate_fields = _validate_fields
+
+
+def apply_overrides(record: Any, overrides: Mapping[str, Any], prefix: str = "") -> Any:
+  """``record`` with dotted overrides of its fields; errors name keys as ``prefix + key``."""
+  return _apply_overrides(record, overrides, prefix)

@@ -222,7 +222,8 @@ def _steps_for(duration_s: float, timestep_s: float, name: str = "duration_s") -
 
 def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, duration_s: float,
              backend: Backend | str = Backend.MUJOCO, initial: KneeState = KneeState(),
-             control_period_steps: int = 1, record_every: int = 1) -> SimResult:
+             control_period_steps: int = 1, record_every: int = 1,
+             progress: Callable[[float], None] | None = None) -> SimResult:
   """Runs one simulation of the knee under a command source.
 
   Args:
@@ -236,6 +237,7 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     initial: initial state; default rest (90 deg, relaxed muscles).
     control_period_steps: control period in physics steps (integer >= 1).
     record_every: keep every n-th step (and the last).
+    progress: called with the simulated time (s) every 1000 steps and at the end.
 
   Raises:
     InputError: a bad argument or a command outside the stimulator's limits.
@@ -293,7 +295,11 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
             "joint-limit model, choose a scenario that stays inside", time_s=t + h,
             state=dict(zip(analytic.STATE_NAMES, x_next)), partial=partial())
       x = x_next
+      if progress is not None and n % 1000 == 999:
+        progress((n + 1) * h)
     rows.append((n_steps * h, *x, *inputs, *currents))
+    if progress is not None:
+      progress(n_steps * h)
 
   if backend is Backend.MUJOCO:
     with muscle_callbacks(plant):

@@ -1,0 +1,175 @@
+"""The controller interface and the co-contraction allocation shared by every controller.
+
+A controller is built from its parameter record and a sampling period, offers ``reset()``, and
+is called once per control sample with
+
+    (time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
+
+(knee flexion and its rate, measured and desired; MODEL.md section 1 conventions: rad, rad/s,
+flexion positive) and returns a :class:`fesmj.StimulationCommand` (currents in mA, pulse width
+in us). It never touches MuJoCo data (STYLE.md principle 6): the simulation loop samples it every
+``period_s`` (an integer number of physics steps) and holds the command, identically for the MJCF
+model and for the analytic twin.
+
+Every controller here computes one normalised control ``u`` (dimensionless; ``u > 0`` calls for
+extension, i.e. the quadriceps, MODEL.md section 6) and maps it to the two currents with
+:class:`CoContraction` (paper eqs. 11-12 with |u|). After each call ``controller.signals`` holds
+the sample's sliding variable ``s`` (rad/s; NaN for a controller without one) and ``u``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+from typing import Any, Callable, Mapping
+
+from fesmj.errors import InputError
+from fesmj.muscle import StimulationCommand
+from fesmj.params import apply_overrides, documented, quantity, validate_fields
+
+__all__ = ["Controller", "ControlSignals", "CoContractionParams", "CoContraction",
+           "sliding_variable", "sign", "SIGN_ZERO"]
+
+
+#: |x| at or below which sign(x) is 0 [choice]. At an exact rest (90 deg, no velocity) s is
+#: zero up to rounding (about 1e-17 rad/s, and 1e-13 rad/s^2 in its finite difference); without
+#: a numerical zero that noise, different in MuJoCo and in the twin, picks which muscle a
+#: discontinuous law drives first, and the two backends then follow different phases of the
+#: same limit cycle (0.8 deg RMS apart on the steps scenario instead of 1e-14 deg). 1e-9 is far
+#: above rounding and far below any physical signal.
+SIGN_ZERO = 1e-9
+
+
+def sign(x: float) -> float:
+  """sign(x) in {-1, 0, 1} as in the paper's laws, with |x| <= :data:`SIGN_ZERO` counted as 0."""
+  return (x > SIGN_ZERO) - (x < -SIGN_ZERO)
+
+
+def sliding_variable(angle_rad: float, velocity_rad_s: float, ref_angle_rad: float,
+                     ref_velocity_rad_s: float, slope_per_s: float) -> float:
+  """s = (dTheta_d - dTheta) + lambda (Theta_d - Theta) (rad/s) [paper eq. 3, MODEL.md sec. 6].
+
+  s > 0 means the knee is behind a flexing reference: it calls for the hamstrings.
+  """
+  return (ref_velocity_rad_s - velocity_rad_s) + slope_per_s * (ref_angle_rad - angle_rad)
+
+
+@dataclasses.dataclass(frozen=True)
+class ControlSignals:
+  """The last sample's internal signals: sliding variable s (rad/s) and control u (-)."""
+
+  s: float = math.nan
+  u: float = 0.0
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class CoContractionParams:
+  """How the normalised control u becomes two currents (paper eqs. 11-12, MODEL.md section 6).
+
+  u > 0: I_q = min(|u| / u_nom, 1) I_max, I_h = xi_q I_q;
+  u < 0: I_h = min(|u| / u_nom, 1) I_max, I_q = xi_h I_h. xi = 0 is the paper's On-Off strategy.
+  """
+
+  xi_q: float = quantity(
+      0.2, "-", lo=0.0, hi=1.0,
+      source="[choice] hamstrings co-contraction while the quadriceps is driven. The paper gives "
+             "no value; 0.2 keeps the antagonist below or near its recruitment threshold "
+             "(20 mA) for the currents the steps need, so it adds stiffness only in large "
+             "efforts, and costs little charge")
+  xi_h: float = quantity(
+      0.2, "-", lo=0.0, hi=1.0,
+      source="[choice] quadriceps co-contraction while the hamstrings are driven; as xi_q")
+  u_nom: float = quantity(
+      1.0, "-", lo=0.0, lo_open=True,
+      source="[choice] nominal |u| that maps to I_max. 1 matches the HOSM saturation |u| <= 1 of "
+             "paper eq. 8, so the whole control range maps onto 0..I_max")
+  pulse_width_us: float = quantity(
+      300.0, "us", lo=0.0, lo_open=True,
+      source="[choice] fixed pulse width (the paper modulates current; PW stays at the "
+             "stimulation default)")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+class CoContraction:
+  """Maps u to a :class:`StimulationCommand`; currents clipped to [0, max_current_ma]."""
+
+  def __init__(self, params: CoContractionParams, max_current_ma: float):
+    if not (math.isfinite(max_current_ma) and max_current_ma > 0):
+      raise InputError("stim.max_current_ma", max_current_ma, "a finite current > 0 mA")
+    self.params = params
+    self.max_current_ma = float(max_current_ma)
+
+  def __call__(self, u: float) -> StimulationCommand:
+    p, i_max = self.params, self.max_current_ma
+    drive = min(abs(u) / p.u_nom, 1.0) * i_max
+    if u > 0.0:
+      i_q, i_h = drive, p.xi_q * drive
+    elif u < 0.0:
+      i_q, i_h = p.xi_h * drive, drive
+    else:
+      i_q = i_h = 0.0
+    return StimulationCommand(current_q_ma=min(i_q, i_max), current_h_ma=min(i_h, i_max),
+                              pulse_width_us=p.pulse_width_us)
+
+
+class Controller(abc.ABC):
+  """A sampled controller: parameters at construction, ``reset()``, one call per sample.
+
+  Subclasses implement :meth:`_control` (the law, returning u) and :meth:`_reset`; the base class
+  does the allocation and keeps :attr:`signals`. ``params`` is the law's record (a frozen
+  dataclass with units and sources), ``allocation`` the co-contraction mapping, ``period_s`` the
+  sampling period (s) the law is discretised with, ``feedforward`` an optional t -> u_ff added
+  to the law's u before allocation (:mod:`controllers.feedforward`).
+  """
+
+  #: name used by ``fesmj run --controller`` and in result files.
+  name: str = ""
+  #: the law's parameter record type.
+  params_type: type = object
+
+  def __init__(self, params: Any, allocation: CoContraction, period_s: float,
+               feedforward: Callable[[float], float] | None = None):
+    if not isinstance(params, self.params_type):
+      raise TypeError(f"{type(self).__name__} needs {self.params_type.__name__}, got "
+                      f"{type(params).__name__}")
+    if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
+      raise InputError("ctrl.period_s", period_s, "a finite sampling period > 0 s")
+    self.params = params
+    self.allocation = allocation
+    self.period_s = float(period_s)
+    self.feedforward = feedforward
+    self.signals = ControlSignals()
+    self.reset()
+
+  def reset(self) -> None:
+    """Back to the initial internal state (u = 0, no memory of earlier samples)."""
+    self.signals = ControlSignals()
+    self._reset()
+
+  def __call__(self, time_s: float, angle_rad: float, velocity_rad_s: float,
+               ref_angle_rad: float, ref_velocity_rad_s: float) -> StimulationCommand:
+    s, u = self._control(time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
+    if self.feedforward is not None:
+      u += self.feedforward(time_s)
+    self.signals = ControlSignals(s=s, u=u)
+    return self.allocation(u)
+
+  @abc.abstractmethod
+  def _reset(self) -> None:
+    ...
+
+  @abc.abstractmethod
+  def _control(self, time_s: float, angle_rad: float, velocity_rad_s: float,
+               ref_angle_rad: float, ref_velocity_rad_s: float) -> tuple[float, float]:
+    """Returns (s, u) of this sample."""
+
+
+def make_params(params_type: type, overrides: Mapping[str, Any], prefix: str = "ctrl.",
+                base: Any = None) -> Any:
+  """``base`` (default: the default record of ``params_type``) with dotted overrides; records
+  validate themselves, errors name the key as ``prefix + field``."""
+  return apply_overrides(params_type() if base is None else base, overrides, prefix)

@@ -1,0 +1,111 @@
+"""The paper's 2-sliding controller: the prescribed convergence law (MODEL.md section 6).
+
+With the sliding variable s = (dTheta_d - dTheta) + lambda (Theta_d - Theta) [paper eq. 3],
+y1 = s and y2 = ds/dt, the control obeys [paper eqs. 8, 9, 13]
+
+    du/dt = -u                                if |u| > 1
+    du/dt = -V_M sign(y2 - g(y1))             if |u| <= 1
+    g(y1) = -lambda_1 |y1|^rho sign(y1),      lambda_1 > 0, 0.5 <= rho < 1
+
+(Levant 1993, "Sliding order and sliding accuracy in sliding mode control", Int. J. Control
+58(6), the "algorithm with a prescribed law of variation of s"; Fridman & Levant 2002). The
+state trajectory is driven onto the curve y2 = g(y1), along which s reaches zero in finite time
+(|s|^(1-rho) falls linearly at rate (1-rho) lambda_1).
+
+The law sets du/dt, not u: it is 2-sliding for a plant in which u acts on ds/dt (relative degree
+one, s'' = phi + gamma du/dt, the control's derivative as the new control, Levant 1993), and
+keeps u continuous. In the knee the current acts on the muscle force rate, one integration
+further from s (relative degree two in u, the paper's eq. 7); the finite-time guarantee of
+eq. 10 then holds only as far as the muscle's force follows its recruitment quickly. The tests
+check the law on the double integrator it is made for; the steps scenario shows it on the knee.
+
+Discretisation at the sampling period T (the paper samples at 1e-4 s): y2 is a finite difference
+of s (the paper's choice) or Levant's robust exact differentiator; u is advanced with explicit
+Euler, u_(k+1) = u_k - T V_M sign(y2 - g(y1)) inside |u| <= 1, and with the exact decay
+u_(k+1) = u_k exp(-T) outside; the new u is applied over the next sample. Sign: u > 0 extends
+(quadriceps), MODEL.md section 6.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+
+from controllers.base import Controller, sign, sliding_variable
+from controllers.differentiators import FiniteDifference, LevantDifferentiator
+from fesmj.errors import InputError
+from fesmj.params import documented, quantity, validate_fields
+
+__all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve"]
+
+
+class Differentiator(enum.Enum):
+  FINITE_DIFFERENCE = "finite_difference"
+  LEVANT = "levant"
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class HOSMParams:
+  """Gains of the prescribed convergence law (paper section III, MODEL.md section 6)."""
+
+  slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
+                                source="[paper] lambda of the sliding variable, eq. 3")
+  convergence_gain: float = quantity(
+      20.0, "(rad/s)^(1-rho)/s", lo=0.0, lo_open=True,
+      source="[paper] lambda_1 of the prescribed convergence curve g, eq. 9")
+  exponent: float = quantity(0.7, "-", lo=0.5, hi=1.0, hi_open=True,
+                             source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
+  max_rate_per_s: float = quantity(1.0, "1/s", lo=0.0, lo_open=True,
+                                   source="[paper] V_M, the rate of u in eq. 8")
+  differentiator: Differentiator = dataclasses.field(
+      default=Differentiator.FINITE_DIFFERENCE,
+      metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,
+                    source="[paper] y2 by a finite difference of s (section III.B); 'levant' "
+                           "selects Levant's robust exact differentiator"))
+  lipschitz_per_s3: float = quantity(
+      2000.0, "rad/s^4", lo=0.0, lo_open=True,
+      source="[choice] L of the Levant differentiator, a bound on |d^2 s/dt^2|: lambda times "
+             "the largest angular acceleration in the steps scenario (about 200 rad/s^2 with the "
+             "paper body); used only with differentiator=levant")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+def convergence_curve(y1: float, gain: float, exponent: float) -> float:
+  """g(y1) = -lambda_1 |y1|^rho sign(y1) [paper eq. 9]."""
+  return -gain * abs(y1) ** exponent * sign(y1)
+
+
+class PrescribedConvergence(Controller):
+  """HOSM with the prescribed convergence law (paper eqs. 3, 8, 9, 13), sampled at T."""
+
+  name = "hosm"
+  params_type = HOSMParams
+
+  def _reset(self) -> None:
+    p = self.params
+    if p.differentiator is Differentiator.LEVANT:
+      self._diff = LevantDifferentiator(p.lipschitz_per_s3, self.period_s)
+    elif p.differentiator is Differentiator.FINITE_DIFFERENCE:
+      self._diff = FiniteDifference(self.period_s)
+    else:  # pragma: no cover - the enum has two members
+      raise InputError("ctrl.differentiator", p.differentiator, "finite_difference or levant")
+    self._u = 0.0
+    self._decay = math.exp(-self.period_s)
+
+  def _control(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    p = self.params
+    y1 = sliding_variable(angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s,
+                          p.slope_per_s)
+    y2 = self._diff(y1)
+    u = self._u
+    if abs(u) > 1.0:
+      u *= self._decay
+    else:
+      u -= self.period_s * p.max_rate_per_s * sign(
+          y2 - convergence_curve(y1, p.convergence_gain, p.exponent))
+    self._u = u
+    return y1, u

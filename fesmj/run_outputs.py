@@ -1,0 +1,183 @@
+"""Files of a closed-loop run: time series, metrics, config and paper-style figures.
+
+A run folder holds ``timeseries.csv``, ``config.json``, ``run.png`` (unless plots are off) and
+``metrics.json``. Each file is written atomically (a temporary file renamed into place), and
+``metrics.json`` is written last and removed first: a folder with a ``metrics.json`` holds one
+complete run. A run that fails (divergence, joint range) leaves ``failed.json`` (the error, time
+and state) and ``timeseries.partial.csv`` (what was computed) instead, never a ``metrics.json``.
+
+``timeseries.csv`` columns (one row per ``csv_every_s``, default 1 ms): ``time_s``,
+``angle_deg``, ``angle_ref_deg``, ``velocity_deg_s``, ``velocity_ref_deg_s``, ``s`` (rad/s),
+``u`` (-), ``current_q_ma``, ``current_h_ma``, ``pulse_width_us``, ``alpha_q``, ``alpha_h``,
+``force_q_n``, ``force_h_n`` (contractile force F_c), ``stiffness_q_n_per_m``,
+``stiffness_h_n_per_m``. Angles are knee flexion (MODEL.md section 1).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from fesmj.compare import atomic_write, prepare_out_dir
+from fesmj.errors import SimulationError
+from fesmj.simulate import SimResult
+
+__all__ = ["TIMESERIES_COLUMNS", "timeseries_columns", "write_run_outputs", "write_failure",
+           "plot_run", "read_timeseries"]
+
+TIMESERIES_COLUMNS = ("time_s", "angle_deg", "angle_ref_deg", "velocity_deg_s",
+                      "velocity_ref_deg_s", "s", "u", "current_q_ma", "current_h_ma",
+                      "pulse_width_us", "alpha_q", "alpha_h", "force_q_n", "force_h_n",
+                      "stiffness_q_n_per_m", "stiffness_h_n_per_m")
+
+
+def _stride(sim: SimResult, every_s: float) -> slice:
+  if len(sim.time_s) < 2:
+    return slice(None)
+  step = max(1, int(round(every_s / (sim.time_s[1] - sim.time_s[0]))))
+  return slice(None, None, step)
+
+
+def timeseries_columns(run, every_s: float = 1e-3) -> dict[str, np.ndarray]:
+  """The time series of a :class:`fesmj.tracking.TrackingRun`, one row per ``every_s``."""
+  sim = run.sim
+  rows = _stride(sim, every_s)
+  return _columns(sim, rows, np.degrees(run.ref_angle_rad[rows]),
+                  np.degrees(run.ref_velocity_rad_s[rows]), run.sliding[rows], run.control[rows])
+
+
+def _columns(sim: SimResult, rows: slice, ref_deg, ref_rate_deg, s, u) -> dict[str, np.ndarray]:
+  values = (sim.time_s[rows], sim.angle_deg[rows], ref_deg, np.degrees(sim.velocity_rad_s[rows]),
+            ref_rate_deg, s, u, sim.current_ma[rows, 0], sim.current_ma[rows, 1],
+            sim.pulse_width_us[rows], sim.alpha[rows, 0], sim.alpha[rows, 1],
+            sim.force_n[rows, 0], sim.force_n[rows, 1], sim.stiffness_n_per_m[rows, 0],
+            sim.stiffness_n_per_m[rows, 1])
+  return dict(zip(TIMESERIES_COLUMNS, values))
+
+
+def _csv_bytes(columns: dict[str, np.ndarray]) -> bytes:
+  text = io.StringIO()
+  writer = csv.writer(text, lineterminator="\n")
+  writer.writerow(columns)
+  for row in zip(*columns.values()):
+    writer.writerow([f"{v:.12g}" for v in row])
+  return text.getvalue().encode()
+
+
+def _json_bytes(value: Any) -> bytes:
+  return json.dumps(value, indent=2, allow_nan=False, default=_json_default).encode()
+
+
+def _json_default(value: Any) -> Any:
+  if isinstance(value, np.generic):
+    return value.item()
+  raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _remove(path: Path) -> None:
+  try:
+    os.unlink(path)
+  except FileNotFoundError:
+    pass
+
+
+def write_run_outputs(run, out_dir: str | os.PathLike, *, plot: bool = True,
+                      csv_every_s: float = 1e-3) -> list[Path]:
+  """Writes the run folder (module docstring); returns the paths written, metrics last."""
+  out = prepare_out_dir(out_dir)
+  _remove(out / "metrics.json")
+  for stale in ("failed.json", "timeseries.partial.csv"):
+    _remove(out / stale)
+  written = []
+  data = _csv_bytes(timeseries_columns(run, csv_every_s))
+  for name, write in (("timeseries.csv", lambda f: f.write(data)),
+                      ("config.json", lambda f: f.write(_json_bytes(run.config)))):
+    atomic_write(out / name, write)
+    written.append(out / name)
+  if plot:
+    atomic_write(out / "run.png", lambda f: plot_run(run, f))
+    written.append(out / "run.png")
+  atomic_write(out / "metrics.json", lambda f: f.write(_json_bytes(run.metrics)))
+  written.append(out / "metrics.json")
+  return written
+
+
+def write_failure(error: SimulationError, out_dir: str | os.PathLike, command: Sequence[str],
+                  csv_every_s: float = 1e-3) -> list[Path]:
+  """Keeps what a failed run computed: ``failed.json`` and ``timeseries.partial.csv``."""
+  out = prepare_out_dir(out_dir)
+  _remove(out / "metrics.json")
+  written = []
+  sim = error.partial
+  if isinstance(sim, SimResult) and len(sim.time_s):
+    rows = _stride(sim, csv_every_s)
+    nan = np.full(len(sim.time_s[rows]), np.nan)
+    data = _csv_bytes(_columns(sim, rows, nan, nan, nan, nan))
+    atomic_write(out / "timeseries.partial.csv", lambda f: f.write(data))
+    written.append(out / "timeseries.partial.csv")
+  info = dict(error=type(error).__name__, message=str(error), time_s=error.time_s,
+              state={k: float(v) for k, v in error.state.items()}, command=list(command))
+  atomic_write(out / "failed.json", lambda f: f.write(_json_bytes(info)))
+  written.append(out / "failed.json")
+  return written
+
+
+def read_timeseries(path: str | os.PathLike) -> dict[str, np.ndarray]:
+  """Reads a ``timeseries.csv`` back into (N,) arrays by column name."""
+  with open(path, newline="") as f:
+    reader = csv.reader(f)
+    header = next(reader)
+    values = np.array([[float(v) for v in row] for row in reader], dtype=float)
+  return {name: values[:, j] for j, name in enumerate(header)}
+
+
+PANELS = ("angle", "sliding", "currents", "control")
+
+
+def plot_run(run, f, panels: Sequence[str] = PANELS, title: str | None = None,
+             figsize: tuple[float, float] | None = None) -> None:
+  """Paper-style figure (Figs. 6-9) of a run as PNG into the binary file ``f``.
+
+  Panels: ``angle`` (knee angle and reference, deg), ``sliding`` (s, rad/s), ``currents``
+  (I_q, I_h, mA), ``control`` (u).
+  """
+  import matplotlib
+  matplotlib.use("Agg")
+  from matplotlib.figure import Figure
+
+  sim = run.sim
+  t = sim.time_s
+  fig = Figure(figsize=figsize or (8, 2.1 * len(panels) + 0.6), layout="constrained")
+  axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
+  for ax, panel in zip(axes, panels):
+    if panel == "angle":
+      ax.plot(t, np.degrees(run.ref_angle_rad), color="0.2", ls="--", lw=1.2, label="desired")
+      ax.plot(t, sim.angle_deg, color="C0", lw=1.4, label="actual")
+      ax.set_ylabel("knee flexion (deg)")
+      ax.legend(loc="best", fontsize=8)
+    elif panel == "sliding":
+      ax.plot(t, run.sliding, color="C3", lw=0.9)
+      ax.axhline(0.0, color="0.6", lw=0.6)
+      ax.set_ylabel("sliding variable s (rad/s)")
+    elif panel == "currents":
+      ax.plot(t, sim.current_ma[:, 0], color="C1", lw=1.1, label="I_q quadriceps")
+      ax.plot(t, sim.current_ma[:, 1], color="C2", lw=1.1, ls=":", label="I_h hamstrings")
+      ax.set_ylabel("current (mA)")
+      ax.legend(loc="best", fontsize=8)
+    elif panel == "control":
+      ax.plot(t, run.control, color="C4", lw=1.0)
+      ax.axhline(0.0, color="0.6", lw=0.6)
+      ax.set_ylabel("control u")
+    else:
+      raise ValueError(f"unknown panel {panel!r}; one of {', '.join(PANELS)}")
+  axes[-1].set_xlabel("time (s)")
+  m = run.metrics
+  fig.suptitle(title or f"{m['scenario']}, {m['controller']} on {m['backend']} "
+               f"({m['preset']} preset): RMS error {m['rms_error_deg']:.2f} deg")
+  fig.savefig(f, format="png", dpi=100)
