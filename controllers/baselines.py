@@ -2,8 +2,12 @@
 
 Each maps the same sliding variable or tracking error to a normalised control u (u > 0 extends,
 quadriceps; MODEL.md section 6) which :class:`controllers.base.CoContraction` turns into
-currents. Their gains were tuned by hand on the paper preset's steps scenario (MuJoCo, 1e-4 s
-RK4), aiming at settling within 1.5 s and the smallest hold error without current chatter;
+currents. Their gains were chosen by the grid search of ``scripts/tune_baselines.py`` on the
+paper preset's steps scenario (analytic twin, 1e-4 s RK4): among the settings that settle every
+step within 1.5 s, the one with the smallest worst-hold RMS error. In this noise-free model the
+best settings lie at the top of each grid (higher gains keep helping until the loop goes
+unstable: the PID diverges at Kp = 4, Ki = 4 with Kd = 0.1); with sensor noise or a real
+stimulator's current steps they would be lower. The HOSM keeps the paper's gains.
 ``scripts/reproduce_paper.py`` prints how each does on every scenario.
 
 - :class:`SuperTwisting`: Levant's super-twisting algorithm (Levant 1993, Int. J. Control 58(6);
@@ -41,12 +45,11 @@ class SuperTwistingParams:
   slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
                                 source="[paper] lambda of the sliding variable, eq. 3 (as HOSM)")
   sqrt_gain: float = quantity(
-      0.15, "(rad/s)^(-1/2)", lo=0.0, lo_open=True,
-      source="[choice] k1, tuned on the steps scenario (0.1-0.3 settle; larger chatters)")
+      1.2, "(rad/s)^(-1/2)", lo=0.0, lo_open=True,
+      source="[choice] k1, scripts/tune_baselines.py on the steps scenario")
   integral_gain: float = quantity(
-      0.5, "1/s", lo=0.0, lo_open=True,
-      source="[choice] k2, tuned on the steps scenario; k2 > 0 ramps w at most 0.5/s, half the "
-             "HOSM's V_M")
+      4.0, "1/s", lo=0.0, lo_open=True,
+      source="[choice] k2, scripts/tune_baselines.py on the steps scenario")
 
   def __post_init__(self):
     validate_fields(self)
@@ -78,12 +81,13 @@ class BoundaryLayerParams:
   slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
                                 source="[paper] lambda of the sliding variable, eq. 3 (as HOSM)")
   gain: float = quantity(1.0, "-", lo=0.0, lo_open=True,
-                         source="[choice] K: the whole control range outside the layer")
+                         source="[choice] K: the whole control range outside the layer "
+                                "(scripts/tune_baselines.py)")
   boundary_layer_rad_s: float = quantity(
-      2.0, "rad/s", lo=0.0, lo_open=True,
-      source="[choice] Phi: inside |s| < Phi the law is proportional, u = -K s/Phi. 2 rad/s is "
-             "the thinnest layer that did not chatter on the steps scenario; the price is a "
-             "steady error of about Phi u_hold/(K lambda), 2-3 deg when holding 50 deg")
+      0.25, "rad/s", lo=0.0, lo_open=True,
+      source="[choice] Phi, scripts/tune_baselines.py on the steps scenario. Inside |s| < Phi "
+             "the law is proportional, u = -K s/Phi, which leaves a steady error of about "
+             "Phi u_hold/(K lambda): 0.35 deg when holding 50 deg (u_hold ~ 0.25)")
 
   def __post_init__(self):
     validate_fields(self)
@@ -110,12 +114,12 @@ class BoundaryLayerSMC(Controller):
 class PIDParams:
   """Gains of the PID baseline (error in rad, u dimensionless)."""
 
-  proportional: float = quantity(1.0, "1/rad", lo=0.0,
-                                 source="[choice] Kp, tuned on the steps scenario")
-  integral: float = quantity(2.0, "1/(rad s)", lo=0.0,
-                             source="[choice] Ki, tuned on the steps scenario")
-  derivative: float = quantity(0.1, "s/rad", lo=0.0,
-                               source="[choice] Kd, tuned on the steps scenario")
+  proportional: float = quantity(4.0, "1/rad", lo=0.0,
+                                 source="[choice] Kp, scripts/tune_baselines.py")
+  integral: float = quantity(4.0, "1/(rad s)", lo=0.0,
+                             source="[choice] Ki, scripts/tune_baselines.py")
+  derivative: float = quantity(0.4, "s/rad", lo=0.0,
+                               source="[choice] Kd, scripts/tune_baselines.py")
   output_limit: float = quantity(1.0, "-", lo=0.0, lo_open=True,
                                  source="[choice] |u| limit, the HOSM's control range")
 

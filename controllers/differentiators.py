@@ -10,7 +10,7 @@
       dz0/dt = v0 = -lambda_1 L^(1/2) |z0 - s|^(1/2) sign(z0 - s) + z1
       dz1/dt = -lambda_0 L sign(z0 - s)
 
-  z1 is the estimate of ds/dt (Levant 2003's z_1). L (1/s^3 for s in rad/s) bounds
+  z1 is the estimate of ds/dt (Levant 2003's z_1). L (rad/s^3 for s in rad/s) bounds
   |d^2 s / dt^2|. It is integrated with explicit Euler at the
   sampling period, the discretisation Levant analyses (accuracy of order L T^(1/2) in y2).
 """
@@ -44,7 +44,7 @@ class LevantDifferentiator:
   """First-order robust exact differentiator (Levant 1998/2003), explicit Euler at T.
 
   Args:
-    lipschitz: L, a bound on |d^2 s/dt^2| (1/s^3).
+    lipschitz: L, a bound on |d^2 s/dt^2| (rad/s^3 for s in rad/s).
     period_s: sampling period T (s).
   """
 

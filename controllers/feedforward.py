@@ -26,8 +26,8 @@ import enum
 import math
 
 from fesmj.analytic import hamstrings_moment_arm
-from fesmj.params import (PlantParams, RecruitmentShape, StimulationParams, documented, quantity,
-                          validate_fields)
+from fesmj.params import (PlantParams, RecruitmentShape, StimulationParams, documented,
+                          enum_quantity, quantity, validate_fields)
 
 __all__ = ["FeedforwardMode", "FeedforwardParams", "InverseModelFeedforward", "inverse_recruitment"]
 
@@ -42,10 +42,8 @@ class FeedforwardMode(enum.Enum):
 class FeedforwardParams:
   """Feedforward settings (``ctrl.feedforward``, ``ctrl.feedforward_lead_s``)."""
 
-  feedforward: FeedforwardMode = dataclasses.field(
-      default=FeedforwardMode.NONE,
-      metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,
-                    source="[choice] none (the paper: feedback only) or inverse_model"))
+  feedforward: FeedforwardMode = enum_quantity(
+      FeedforwardMode.NONE, "[choice] none (the paper: feedback only) or inverse_model")
   feedforward_lead_s: float = quantity(
       0.07, "s", lo=0.0,
       source="[choice] preview of the reference: about the isometric force time constant "

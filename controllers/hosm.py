@@ -35,7 +35,7 @@ import math
 from controllers.base import Controller, sign, sliding_variable
 from controllers.differentiators import FiniteDifference, LevantDifferentiator
 from fesmj.errors import InputError
-from fesmj.params import documented, quantity, validate_fields
+from fesmj.params import documented, enum_quantity, quantity, validate_fields
 
 __all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve"]
 
@@ -59,13 +59,12 @@ class HOSMParams:
                              source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
   max_rate_per_s: float = quantity(1.0, "1/s", lo=0.0, lo_open=True,
                                    source="[paper] V_M, the rate of u in eq. 8")
-  differentiator: Differentiator = dataclasses.field(
-      default=Differentiator.FINITE_DIFFERENCE,
-      metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,
-                    source="[paper] y2 by a finite difference of s (section III.B); 'levant' "
-                           "selects Levant's robust exact differentiator"))
+  differentiator: Differentiator = enum_quantity(
+      Differentiator.FINITE_DIFFERENCE,
+      "[paper] y2 by a finite difference of s (section III.B); 'levant' selects Levant's "
+      "robust exact differentiator")
   lipschitz_per_s3: float = quantity(
-      2000.0, "rad/s^4", lo=0.0, lo_open=True,
+      2000.0, "rad/s^3", lo=0.0, lo_open=True,
       source="[choice] L of the Levant differentiator, a bound on |d^2 s/dt^2|: lambda times "
              "the largest angular acceleration in the steps scenario (about 200 rad/s^2 with the "
              "paper body); used only with differentiator=levant")

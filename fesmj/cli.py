@@ -137,12 +137,19 @@ def _run(args) -> int:
       print(f"fesmj: kept the partial run in {', '.join(str(p) for p in written)}",
             file=sys.stderr)
     raise
+  return _report(args, run.metrics, lambda: _print_run_summary(run),
+                 lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+
+
+def _report(args, metrics: dict, print_summary, write) -> int:
+  """Prints the metrics (JSON or summary) first, so that they survive a failed write, then
+  writes the output folder if asked."""
   if args.json:
-    print(json.dumps(run.metrics), flush=True)
+    print(json.dumps(metrics), flush=True)
   else:
-    _print_run_summary(run)
+    print_summary()
   if args.out is not None:
-    written = write_run_outputs(run, args.out, plot=not args.no_plots)
+    written = write()
     if not args.json:
       print(f"  wrote {', '.join(str(p) for p in written)}")
   return 0
@@ -178,16 +185,8 @@ def _compare(args) -> int:
   result = compare(args.scenario, preset=args.preset, overrides=overrides,
                    duration_s=args.duration_s, timestep_s=args.timestep_s,
                    integrator=args.integrator, adaptive=not args.no_adaptive)
-  # Print first: if writing the files fails, the numbers are not lost.
-  if args.json:
-    print(json.dumps(result.metrics()), flush=True)
-  else:
-    _print_summary(result)
-  if args.out is not None:
-    written = write_outputs(result, args.out, plot=not args.no_plots)
-    if not args.json:
-      print(f"  wrote {', '.join(str(p) for p in written)}")
-  return 0
+  return _report(args, result.metrics(), lambda: _print_summary(result),
+                 lambda: write_outputs(result, args.out, plot=not args.no_plots))
 
 
 def _print_summary(result) -> None:

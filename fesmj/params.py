@@ -26,7 +26,7 @@ __all__ = [
     "Geometry", "ShankBody", "JointParams", "MuscleParams", "PlantParams", "StimulationMode",
     "RecruitmentShape", "StimulationParams", "BODY_PRESETS", "PRESET_NAMES", "DYNPRM_SLOTS",
     "winter_segment_ratios", "split_overrides", "parse_override_args", "parameter_rows",
-    "quantity", "documented", "validate_fields", "apply_overrides",
+    "quantity", "enum_quantity", "documented", "validate_fields", "apply_overrides",
 ]
 
 
@@ -35,6 +35,12 @@ def _q(default: Any, unit: str, *, lo: float | None = None, hi: float | None = N
   """A dataclass field carrying its unit, bounds and provenance in its metadata."""
   return dataclasses.field(default=default, metadata=dict(
       unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, source=source))
+
+
+def _enum_field(default: enum.Enum, source: str) -> Any:
+  """A dataclass field holding an enum member, with the metadata of :func:`_q` (unit "-")."""
+  return dataclasses.field(default=default, metadata=dict(
+      unit="-", lo=None, hi=None, lo_open=False, hi_open=False, source=source))
 
 
 def _allowed_text(meta: Mapping[str, Any]) -> str:
@@ -317,10 +323,8 @@ class StimulationParams:
   saturation_charge_uc: float = _q(
       45.0, "uC", lo=0.0, lo_open=True,
       source="[choice] Q_sat: full recruitment at 150 mA with 300 us (MODEL.md section 8)")
-  recruitment: RecruitmentShape = dataclasses.field(
-      default=RecruitmentShape.LINEAR,
-      metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,
-                    source="[choice] linear in charge I*PW, as MODEL.md section 5 suggests"))
+  recruitment: RecruitmentShape = _enum_field(
+      RecruitmentShape.LINEAR, "[choice] linear in charge I*PW, as MODEL.md section 5 suggests")
   contraction_rate_per_s: float = _q(
       30.0, "1/s", lo=0.0, lo_open=True,
       source="[choice] U_c. With D about 2.2 the isometric force time constant is D/U_c ~ 75 ms "
@@ -331,10 +335,8 @@ class StimulationParams:
              "early while k_c is high: half-relaxation 57-65 ms from 50-100% force, 90-10% in "
              "0.17 s; MODEL.md section 8 used 15/s. A slower U_r (10/s) would lengthen "
              "relaxation toward 0.1 s at the cost of control bandwidth")
-  mode: StimulationMode = dataclasses.field(
-      default=StimulationMode.ENVELOPE,
-      metadata=dict(unit="-", lo=None, hi=None, lo_open=False, hi_open=False,
-                    source="[paper] envelope; pulse_train is a fesmj extension"))
+  mode: StimulationMode = _enum_field(
+      StimulationMode.ENVELOPE, "[paper] envelope; pulse_train is a fesmj extension")
   frequency_hz: float = _q(30.0, "Hz", lo=0.0, lo_open=True,
                            source="[choice] 30 Hz, a usual tetanic FES frequency; pulse_train mode")
   pulse_active_s: float = _q(
@@ -445,6 +447,7 @@ def split_overrides(overrides: Mapping[str, Any],
 
 # Public names of the record helpers, for records defined outside this module (controllers).
 quantity = _q
+enum_quantity = _enum_field
 documented = _documented
 validate_fields = _validate_fields
 

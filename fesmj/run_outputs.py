@@ -29,7 +29,7 @@ from fesmj.errors import SimulationError
 from fesmj.simulate import SimResult
 
 __all__ = ["TIMESERIES_COLUMNS", "timeseries_columns", "write_run_outputs", "write_failure",
-           "plot_run", "read_timeseries"]
+           "plot_run", "draw_panel", "read_timeseries"]
 
 TIMESERIES_COLUMNS = ("time_s", "angle_deg", "angle_ref_deg", "velocity_deg_s",
                       "velocity_ref_deg_s", "s", "u", "current_q_ma", "current_h_ma",
@@ -140,6 +140,33 @@ def read_timeseries(path: str | os.PathLike) -> dict[str, np.ndarray]:
 PANELS = ("angle", "sliding", "currents", "control")
 
 
+def draw_panel(ax, run, panel: str) -> None:
+  """Draws one panel of :func:`plot_run` (``angle``, ``sliding``, ``currents``, ``control``)
+  into the matplotlib axes ``ax``."""
+  sim = run.sim
+  t = sim.time_s
+  if panel == "angle":
+    ax.plot(t, np.degrees(run.ref_angle_rad), color="0.2", ls="--", lw=1.2, label="desired")
+    ax.plot(t, sim.angle_deg, color="C0", lw=1.4, label="actual")
+    ax.set_ylabel("knee flexion (deg)")
+    ax.legend(loc="best", fontsize=8)
+  elif panel == "sliding":
+    ax.plot(t, run.sliding, color="C3", lw=0.9)
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel("sliding variable s (rad/s)")
+  elif panel == "currents":
+    ax.plot(t, sim.current_ma[:, 0], color="C1", lw=1.1, label="I_q quadriceps")
+    ax.plot(t, sim.current_ma[:, 1], color="C2", lw=1.1, ls=":", label="I_h hamstrings")
+    ax.set_ylabel("current (mA)")
+    ax.legend(loc="best", fontsize=8)
+  elif panel == "control":
+    ax.plot(t, run.control, color="C4", lw=1.0)
+    ax.axhline(0.0, color="0.6", lw=0.6)
+    ax.set_ylabel("control u")
+  else:
+    raise ValueError(f"unknown panel {panel!r}; one of {', '.join(PANELS)}")
+
+
 def plot_run(run, f, panels: Sequence[str] = PANELS, title: str | None = None,
              figsize: tuple[float, float] | None = None) -> None:
   """Paper-style figure (Figs. 6-9) of a run as PNG into the binary file ``f``.
@@ -151,31 +178,10 @@ def plot_run(run, f, panels: Sequence[str] = PANELS, title: str | None = None,
   matplotlib.use("Agg")
   from matplotlib.figure import Figure
 
-  sim = run.sim
-  t = sim.time_s
   fig = Figure(figsize=figsize or (8, 2.1 * len(panels) + 0.6), layout="constrained")
   axes = np.atleast_1d(fig.subplots(len(panels), 1, sharex=True))
   for ax, panel in zip(axes, panels):
-    if panel == "angle":
-      ax.plot(t, np.degrees(run.ref_angle_rad), color="0.2", ls="--", lw=1.2, label="desired")
-      ax.plot(t, sim.angle_deg, color="C0", lw=1.4, label="actual")
-      ax.set_ylabel("knee flexion (deg)")
-      ax.legend(loc="best", fontsize=8)
-    elif panel == "sliding":
-      ax.plot(t, run.sliding, color="C3", lw=0.9)
-      ax.axhline(0.0, color="0.6", lw=0.6)
-      ax.set_ylabel("sliding variable s (rad/s)")
-    elif panel == "currents":
-      ax.plot(t, sim.current_ma[:, 0], color="C1", lw=1.1, label="I_q quadriceps")
-      ax.plot(t, sim.current_ma[:, 1], color="C2", lw=1.1, ls=":", label="I_h hamstrings")
-      ax.set_ylabel("current (mA)")
-      ax.legend(loc="best", fontsize=8)
-    elif panel == "control":
-      ax.plot(t, run.control, color="C4", lw=1.0)
-      ax.axhline(0.0, color="0.6", lw=0.6)
-      ax.set_ylabel("control u")
-    else:
-      raise ValueError(f"unknown panel {panel!r}; one of {', '.join(PANELS)}")
+    draw_panel(ax, run, panel)
   axes[-1].set_xlabel("time (s)")
   m = run.metrics
   fig.suptitle(title or f"{m['scenario']}, {m['controller']} on {m['backend']} "

@@ -14,7 +14,7 @@ def _blocks(lang):
 def test_readme_starts_with_the_two_setup_commands():
   text = README.read_text()
   bash = _blocks("bash")
-  assert "pip install ." in bash[0] and "fesmj compare" in bash[0]
+  assert "pip install ." in bash[0] and "fesmj run" in bash[0]
   assert "pip install -e '.[test]'" in bash[1] and "pytest" in bash[1]
   first_other_block = min(text.find("```text"), text.find("```python"))
   assert text.find(bash[1]) < first_other_block  # .ci/run runs exactly these two lines
@@ -30,6 +30,24 @@ def test_readme_python_example_runs(tmp_path, capsys):
   assert match, out
   assert float(match.group(1)) < 60 and int(match.group(2)) > 300
   assert float(match.group(3)) < 1e-10
+
+
+def test_readme_closed_loop_example_runs(tmp_path, capsys):
+  script = tmp_path / "closed_loop.py"
+  script.write_text(_blocks("python")[1])
+  runpy.run_path(str(script), run_name="__main__")
+  out = capsys.readouterr().out
+  match = re.search(r"angle at 2.5 s ([\d.]+) deg, peak hamstrings current (\d+) mA", out)
+  assert match, out
+  assert abs(float(match.group(1)) - 120.0) < 2.0 and 20 < int(match.group(2)) <= 200
+
+
+def test_readme_run_error_example_is_what_the_cli_prints(capsys):
+  from fesmj.cli import main
+  text = README.read_text()
+  expected = re.search(r"\$ fesmj run --set ctrl.period_s=1.5e-4\n(.*)\n", text).group(1)
+  assert main(["run", "--set", "ctrl.period_s=1.5e-4"]) == 2
+  assert capsys.readouterr().err.strip() == expected
 
 
 def test_readme_error_example_is_what_the_cli_prints(capsys):

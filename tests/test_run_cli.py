@@ -110,7 +110,7 @@ def test_run_bad_input_is_one_line_and_leaves_no_run(capsys, tmp_path, bad_refer
 
 
 def test_a_failed_run_keeps_its_partial_series_and_no_metrics(tmp_path, capsys, monkeypatch):
-  # The analytic twin has no joint limit: a PID with a 20x proportional gain overshoots the
+  # The analytic twin has no joint limit: a PID with Kp = 20 (5x the default) overshoots the
   # 130 deg step past 150 deg, and the run stops with the time and state.
   out = tmp_path / "gait"
   out.mkdir()
@@ -125,3 +125,33 @@ def test_a_failed_run_keeps_its_partial_series_and_no_metrics(tmp_path, capsys, 
   assert failed["error"] == "JointRangeExceeded" and 0 < failed["time_s"] < 4
   series = read_timeseries(out / "timeseries.partial.csv")
   assert series["time_s"][-1] == pytest.approx(failed["time_s"], abs=2e-3)
+
+
+class _Terminal:
+  def __init__(self, tty):
+    self.tty, self.text = tty, ""
+
+  def isatty(self):
+    return self.tty
+
+  def write(self, text):
+    self.text += text
+
+  def flush(self):
+    pass
+
+
+@pytest.mark.parametrize("tty, enabled, shown", [(True, True, True), (False, True, False),
+                                                 (True, False, False)])
+def test_progress_bar_only_on_a_terminal_and_when_asked(monkeypatch, tty, enabled, shown):
+  from fesmj import tracking
+  term = _Terminal(tty)
+  monkeypatch.setattr(tracking.sys, "stderr", term)
+  bar = tracking._Progress(12.0, enabled)
+  bar(1.0)
+  assert term.text == ""  # nothing during the first second of wall time
+  bar.start -= 5.0
+  bar(6.0)
+  bar.close()
+  assert (" 50%" in term.text and "6.00/12 s simulated" in term.text) == shown
+  assert term.text.endswith("\n") == shown

@@ -164,3 +164,23 @@ def test_gait_reference_enters_from_rest_and_stays_in_range():
   assert np.abs(numeric[1:-1] - values[1:-1, 1]).max() < 0.05
   slow = GaitReference(time_scale=4.0)
   assert slow.stride_s == pytest.approx(4.0 * ref.stride_s)
+
+
+@pytest.mark.slow
+def test_reproduce_paper_script_writes_every_figure_and_table(tmp_path):
+  import pathlib
+  import subprocess
+  import sys
+  script = pathlib.Path(__file__).resolve().parent.parent / "scripts" / "reproduce_paper.py"
+  done = subprocess.run([sys.executable, str(script), "--out", str(tmp_path), "--workers", "2"],
+                        capture_output=True, text=True, timeout=900)
+  assert done.returncode == 0, done.stderr
+  for name in ("fig6.png", "fig7.png", "fig8.png", "fig9.png", "controller_table.md",
+               "gait_study.md", "results.json"):
+    assert (tmp_path / name).stat().st_size > 0, name
+  table = (tmp_path / "controller_table.md").read_text()
+  for scenario in ("steps", "onoff", "gait"):
+    for controller in ("hosm", "super_twisting", "smc", "pid"):
+      assert f"| {scenario} | {controller} |" in table
+  assert "failed" not in table
+  assert "| steps | hosm |" in done.stdout and "HOSM, paper gains" in done.stdout
