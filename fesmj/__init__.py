@@ -7,8 +7,13 @@ are injected into MuJoCo through its actuator-dynamics callback; and an analytic
 same equations for validation.
 """
 
-from fesmj.errors import (FesmjError, InputError, JointRangeExceeded, SimulationDiverged,
-                          SimulationError)
+from fesmj import _gl
+
+_gl.choose()  # before anything imports mujoco: MuJoCo reads MUJOCO_GL once, on import
+
+# ruff: noqa: E402  (the imports below must follow _gl.choose())
+from fesmj.errors import (FesmjError, GLUnavailable, InputError, JointRangeExceeded,
+                          SimulationDiverged, SimulationError)
 from fesmj.model import Plant, load_plant, model_path, read_plant_params
 from fesmj.muscle import MuscleInputs, StimulationCommand
 from fesmj.params import (BODY_PRESETS, Geometry, JointParams, MuscleParams, PlantParams,
@@ -18,7 +23,8 @@ from fesmj.simulate import Backend, KneeState, SimResult, open_loop, simulate, s
 __version__ = "0.1.0"
 
 __all__ = [
-    "FesmjError", "InputError", "JointRangeExceeded", "SimulationDiverged", "SimulationError",
+    "FesmjError", "GLUnavailable", "InputError", "JointRangeExceeded", "SimulationDiverged",
+    "SimulationError",
     "Plant", "load_plant", "model_path", "read_plant_params", "StimulationCommand", "MuscleInputs",
     "BODY_PRESETS", "Geometry", "JointParams", "MuscleParams", "PlantParams", "RecruitmentShape",
     "ShankBody", "StimulationMode", "StimulationParams", "Backend", "KneeState", "SimResult",

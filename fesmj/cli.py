@@ -3,10 +3,13 @@
     fesmj compare [SCENARIO] [--json] [--out DIR] [--preset NAME] [--set KEY=VALUE ...]
     fesmj run [SCENARIO | --reference FILE] [--controller NAME] [--backend mujoco|analytic]
               [--json] [--out DIR] [--no-plots] [--preset NAME] [--set KEY=VALUE ...]
+    fesmj render RUN_DIR | SCENARIO [--out FILE.mp4] [--fps F] [--width W] [--height H]
+                 [--speed X] [--panel-width P]
     fesmj list
 
 Errors in the input print one line, ``fesmj: error: ...``, and exit with status 2; a diverging
-simulation prints where it diverged and exits with status 3.
+simulation prints where it diverged and exits with status 3; no usable offscreen OpenGL exits
+with status 4 (the message says what to install); an interrupt exits with 130.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import math
 import sys
 from typing import Sequence
 
-from fesmj.errors import FesmjError, InputError, SimulationError
+from fesmj.errors import FesmjError, GLUnavailable, InputError, SimulationError
 
 __all__ = ["main"]
 
@@ -74,6 +77,7 @@ def _build_parser() -> argparse.ArgumentParser:
                         "into DIR")
   cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
   _add_run_parser(sub)
+  _add_render_parser(sub)
   lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
   lst.add_argument("--preset", default="paper", help="show parameter values of this preset")
   lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
@@ -115,6 +119,147 @@ def _add_run_parser(sub) -> None:
   run.add_argument("--out", default=None, metavar="DIR",
                    help="write timeseries.csv, config.json, run.png and metrics.json into DIR")
   run.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
+  run.add_argument("--video", action="store_true",
+                   help="with --out: also render DIR/video.mp4 (defaults of fesmj render)")
+
+
+def _int_arg(name: str):
+  def parse(text: str) -> int:
+    try:
+      return int(text)
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a whole number of "
+                                       "pixels") from None
+  return parse
+
+
+def _float_arg(name: str):
+  def parse(text: str) -> float:
+    try:
+      return float(text)
+    except ValueError:
+      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a number") from None
+  return parse
+
+
+def _add_render_parser(sub) -> None:
+  import controllers
+  from fesmj.params import PRESET_NAMES
+  from fesmj.tracking import SCENARIOS
+
+  ren = sub.add_parser(
+      "render", help="render a run to an MP4 video (offscreen, EGL or OSMesa)",
+      description="Renders a run folder written by fesmj run --out, or runs a scenario and "
+                  "renders it: the knee from the side camera, a ghost shank at the reference, "
+                  "tendons coloured by activation, and a side panel plotting angle and currents.")
+  ren.add_argument("source", help=f"a run folder, or a scenario ({', '.join(SCENARIOS)})")
+  ren.add_argument("--out", default=None, metavar="FILE.mp4",
+                   help="the video file (default: RUN_DIR/video.mp4, or SCENARIO.mp4)")
+  ren.add_argument("--fps", type=_float_arg("--fps"), default=30.0,
+                   help="frames per second (default 30)")
+  ren.add_argument("--width", type=_int_arg("--width"), default=640,
+                   help="3D view width in pixels (default 640)")
+  ren.add_argument("--height", type=_int_arg("--height"), default=480,
+                   help="3D view height in pixels (default 480)")
+  ren.add_argument("--speed", type=_float_arg("--speed"), default=1.0,
+                   help="simulated seconds per video second: 0.25 slow motion, 4 fast forward")
+  ren.add_argument("--panel-width", type=_int_arg("--panel-width"), default=400,
+                   help="side panel width in pixels (0: no panel; default 400)")
+  ren.add_argument("--camera", default="side", help="scene camera (side, oblique)")
+  ren.add_argument("--still", type=_float_arg("--still"), default=None, metavar="T",
+                   help="write only the frame at time T (s) as a PNG (default RUN_DIR/still.png)")
+  ren.add_argument("--shadows", action="store_true",
+                   help="shadows and reflections (about 4x slower on a CPU)")
+  ren.add_argument("--controller", default=controllers.DEFAULT_CONTROLLER,
+                   help="with a SCENARIO: the controller")
+  ren.add_argument("--backend", default="mujoco", help="with a SCENARIO: mujoco or analytic")
+  ren.add_argument("--preset", default="paper",
+                   help=f"with a SCENARIO: body preset ({', '.join(PRESET_NAMES)})")
+  ren.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="with a SCENARIO: overrides, as for fesmj run")
+  ren.add_argument("--duration-s", type=_positive_float("--duration-s"), default=None,
+                   help="with a SCENARIO: simulated time in s")
+
+
+def _video_options(args):
+  from fesmj.render import VideoOptions
+  return VideoOptions(fps=args.fps, width=args.width, height=args.height, speed=args.speed,
+                      panel_width=args.panel_width, camera=args.camera, shadows=args.shadows)
+
+
+def _gl_fallback(argv: Sequence[str]) -> int | None:
+  """Checks offscreen OpenGL; if EGL (fesmj's own choice) fails, reruns this command with
+  OSMesa in a child process and returns its exit status. None: this process can render."""
+  import os
+  import subprocess
+
+  from fesmj import _gl
+  from fesmj.render import check_gl
+  try:
+    check_gl()
+    return None
+  except GLUnavailable as err:
+    choice = _gl.choose()
+    if choice.origin != "fesmj" or choice.backend != "egl" or not _gl.library_found("osmesa"):
+      raise
+    reason = str(err).split("; install")[0]
+    print(f"fesmj: {reason}; rendering with OSMesa instead", file=sys.stderr, flush=True)
+    # mujoco.egl set PYOPENGL_PLATFORM=egl in this process; the child must use osmesa.
+    env = dict(os.environ, MUJOCO_GL="osmesa", PYOPENGL_PLATFORM="osmesa",
+               FESMJ_GL_FALLBACK=reason)
+    return subprocess.call([sys.executable, "-m", "fesmj", *argv], env=env)
+
+
+def _render(args) -> int:
+  from pathlib import Path
+
+  from fesmj.render import RunSeries, render_video
+  from fesmj.tracking import SCENARIOS
+
+  options = _video_options(args)
+  source = Path(args.source)
+  is_scenario = args.source in SCENARIOS and not source.is_dir()
+  suffix = ".png" if args.still is not None else ".mp4"
+  stem = "still" if args.still is not None else "video"
+  default_out = f"{args.source}{suffix}" if is_scenario else source / f"{stem}{suffix}"
+  out = Path(args.out) if args.out is not None else Path(default_out)
+  if not is_scenario:
+    series = RunSeries.from_run_dir(source)  # input errors before any GL work
+  from fesmj.render import _check_output
+  _check_output(out.with_suffix(".mp4") if args.still is not None else out)
+  status = _gl_fallback(args.argv)
+  if status is not None:
+    return status
+  if is_scenario:
+    from fesmj.params import parse_override_args
+    from fesmj.tracking import run_tracking
+    run = run_tracking(args.source, controller=args.controller, backend=args.backend,
+                       preset=args.preset, overrides=parse_override_args(args.overrides),
+                       duration_s=args.duration_s, progress=True)
+    series = RunSeries.from_tracking_run(run)
+  if args.still is not None:
+    from fesmj.render import render_still
+    print(f"fesmj render: wrote {render_still(series, out, args.still, options)}")
+    return 0
+  report = render_video(series, out, options, progress=_frame_progress())
+  print(f"fesmj render: wrote {report.path} ({report.frames} frames at {report.fps:g} fps, "
+        f"{report.frame_shape[1]}x{report.frame_shape[0]}, {series.duration_s:g} s simulated); "
+        f"{report.wall_s:.1f} s wall, peak memory {report.peak_rss_mb:.0f} MB, "
+        f"OpenGL {report.gl_backend}")
+  return 0
+
+
+def _frame_progress():
+  """A frame counter on stderr when it is a terminal."""
+  if not sys.stderr.isatty():
+    return None
+
+  def show(done: int, total: int) -> None:
+    if done % 10 == 0 or done == total:
+      end = "\n" if done == total else ""
+      sys.stderr.write(f"\r  rendering frame {done}/{total}{end}")
+      sys.stderr.flush()
+  return show
 
 
 def _run(args) -> int:
@@ -123,9 +268,19 @@ def _run(args) -> int:
   from fesmj.tracking import run_tracking
 
   overrides = parse_override_args(args.overrides)
+  if args.video and args.out is None:
+    raise InputError("--video", True, "together with --out DIR (the video goes to DIR/video.mp4)")
   if args.out is not None:
     from fesmj.compare import prepare_out_dir
     prepare_out_dir(args.out)  # fail before simulating, not after
+  gl_ok = True
+  if args.video:
+    from fesmj.render import check_gl
+    try:
+      check_gl()  # before simulating; an EGL failure falls back to OSMesa after the run
+    except GLUnavailable:
+      gl_ok = False
+      _gl_fallback_possible_or_raise()
   try:
     run = run_tracking(args.scenario, controller=args.controller, backend=args.backend,
                        preset=args.preset, overrides=overrides, duration_s=args.duration_s,
@@ -137,8 +292,28 @@ def _run(args) -> int:
       print(f"fesmj: kept the partial run in {', '.join(str(p) for p in written)}",
             file=sys.stderr)
     raise
-  return _report(args, run.metrics, lambda: _print_run_summary(run),
-                 lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+  status = _report(args, run.metrics, lambda: _print_run_summary(run),
+                   lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+  if args.video:
+    from pathlib import Path
+    video = Path(args.out) / "video.mp4"
+    if gl_ok:
+      from fesmj.render import RunSeries, VideoOptions, render_video
+      report = render_video(RunSeries.from_tracking_run(run), video, VideoOptions(),
+                            progress=None if args.json else _frame_progress())
+      if not args.json:
+        print(f"  wrote {report.path} ({report.frames} frames, {report.wall_s:.1f} s wall)")
+    else:
+      status = _gl_fallback(["render", str(args.out), "--out", str(video)]) or 0
+  return status
+
+
+def _gl_fallback_possible_or_raise() -> None:
+  from fesmj import _gl
+  from fesmj.render import check_gl
+  choice = _gl.choose()
+  if choice.origin != "fesmj" or choice.backend != "egl" or not _gl.library_found("osmesa"):
+    check_gl()  # raises the clear error
 
 
 def _report(args, metrics: dict, print_summary, write) -> int:
@@ -267,6 +442,9 @@ def main(argv: Sequence[str] | None = None) -> int:
       return _compare(args)
     if args.command == "run":
       return _run(args)
+    if args.command == "render":
+      args.argv = list(argv if argv is not None else sys.argv[1:])
+      return _render(args)
     return _list(args)
   except InputError as err:
     print(f"fesmj: error: {err}", file=sys.stderr)
@@ -274,6 +452,12 @@ def main(argv: Sequence[str] | None = None) -> int:
   except SimulationError as err:
     print(f"fesmj: simulation failed: {err}", file=sys.stderr)
     return 3
+  except GLUnavailable as err:
+    print(f"fesmj: cannot render: {err}", file=sys.stderr)
+    return 4
+  except KeyboardInterrupt:
+    print("fesmj: interrupted", file=sys.stderr)
+    return 130
   except FesmjError as err:
     print(f"fesmj: error: {err}", file=sys.stderr)
     return 2

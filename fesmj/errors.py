@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 __all__ = ["FesmjError", "InputError", "SimulationError", "SimulationDiverged",
-           "JointRangeExceeded"]
+           "JointRangeExceeded", "GLUnavailable"]
 
 
 class FesmjError(Exception):
@@ -50,3 +50,7 @@ class SimulationDiverged(SimulationError):
 
 class JointRangeExceeded(SimulationError):
   """The analytic twin left the 0-150 deg joint range; it models no joint-limit force."""
+
+
+class GLUnavailable(FesmjError):
+  """No OpenGL context could be made for offscreen rendering; the message says what to install."""

@@ -131,10 +131,12 @@ def write_failure(error: SimulationError, out_dir: str | os.PathLike, command: S
 def read_timeseries(path: str | os.PathLike) -> dict[str, np.ndarray]:
   """Reads a ``timeseries.csv`` back into (N,) arrays by column name."""
   with open(path, newline="") as f:
-    reader = csv.reader(f)
-    header = next(reader)
-    values = np.array([[float(v) for v in row] for row in reader], dtype=float)
-  return {name: values[:, j] for j, name in enumerate(header)}
+    header = next(csv.reader(f))
+    values = np.loadtxt(f, delimiter=",", ndmin=2)
+  if values.size and values.shape[1] != len(header):
+    raise ValueError(f"{values.shape[1]} values per row for {len(header)} columns")
+  return {name: values[:, j] for j, name in enumerate(header)} if values.size else \
+      {name: np.empty(0) for name in header}
 
 
 PANELS = ("angle", "sliding", "currents", "control")

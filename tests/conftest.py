@@ -1,10 +1,12 @@
 """Shared fixtures. The autouse fixture fails any test that leaves a MuJoCo callback installed
 (MuJoCo's callbacks are process-global; STYLE.md principle 9)."""
 
+# fesmj first: it chooses MUJOCO_GL (EGL, headless) before anything imports mujoco.
+import fesmj  # noqa: I001
+
 import mujoco
 import pytest
 
-import fesmj
 from fesmj.callbacks import installed_callbacks
 
 

@@ -36,6 +36,14 @@
   <!-- userdata[0], userdata[1]: chemical input u_ch (1/s) of actuators 0 and 1. -->
   <size nuserdata="2"/>
 
+  <!-- Appearance only (rendering): translucent skin so that the tendons inside show. -->
+  <asset>
+    <material name="skin" rgba="0.85 0.72 0.62 0.35" specular="0.1" shininess="0.2"/>
+    <material name="bone" rgba="0.9 0.9 0.85 0.6" specular="0.2"/>
+    <material name="pulley" rgba="0.55 0.55 0.6 1" specular="0.5" shininess="0.6"/>
+    <material name="shoe" rgba="0.3 0.3 0.35 0.6"/>
+  </asset>
+
   <default>
     <default class="visual">
       <geom contype="0" conaffinity="0" group="1" density="0"/>
@@ -54,20 +62,21 @@
          this body. Height 0.55 m puts a 0.42 m shank's foot above the floor. -->
     <body name="thigh" pos="0 0 0.55">
       <geom name="thigh" class="visual" type="capsule" fromto="-0.5 0 0 -0.045 0 0" size="0.055"
-            rgba="0.85 0.72 0.62 1"/>
-      <geom name="femoral_condyle" class="visual" type="sphere" size="0.045" rgba="0.9 0.9 0.85 1"/>
+            material="skin"/>
+      <geom name="femoral_condyle" class="visual" type="sphere" size="0.045" material="bone"/>
       <!-- Quadriceps pulley of radius r = 0.01 m on the knee axis (paper section II-A). Only its
-           radius matters to the tendon; the length (half 0.03 m) is visual. -->
-      <geom name="knee_pulley" class="visual" type="cylinder" size="0.01 0.03" euler="90 0 0"
-            rgba="0.55 0.55 0.6 1"/>
+           radius matters to the tendon (MuJoCo wraps on the infinite cylinder); the length
+           (half 0.04 m) is visual. -->
+      <geom name="knee_pulley" class="visual" type="cylinder" size="0.01 0.04" euler="90 0 0"
+            material="pulley"/>
       <!-- Side site in front of the knee (+x), outside the pulley: it selects the anterior wrap
            for every flexion in 0-150 deg. A side site on top (+z) drops the wrap at 90 deg. -->
-      <site name="patella_side" class="attachment" pos="0.02 0.012 0"/>
+      <site name="patella_side" class="attachment" pos="0.02 0.03 0"/>
       <!-- Origins at the thigh length L0 = 0.50 m from the knee (paper section II-A). The
-           y offsets only separate the two muscles visually: both ends of each tendon share
-           them, so no length changes. -->
-      <site name="quadriceps_origin" class="attachment" pos="-0.5 0.012 0"/>
-      <site name="hamstrings_origin" class="attachment" pos="-0.5 -0.012 0"/>
+           y offsets (along the knee axis) only separate the two muscles visually: both ends of
+           each tendon share them, so no length changes. -->
+      <site name="quadriceps_origin" class="attachment" pos="-0.5 0.03 0"/>
+      <site name="hamstrings_origin" class="attachment" pos="-0.5 -0.03 0"/>
 
       <body name="shank">
         <!-- Knee hinge: flexion 0-150 deg (paper section II-A), viscous damping
@@ -83,13 +92,13 @@
              to a hinge about y). -->
         <inertial pos="0 0 -0.0961512" mass="3.5" diaginertia="0.0152423 0.0152423 0.002"/>
         <geom name="shank" class="visual" type="capsule" fromto="0 0 -0.045 0 0 -0.40" size="0.04"
-              rgba="0.85 0.72 0.62 1"/>
+              material="skin"/>
         <geom name="foot" class="visual" type="box" pos="0.06 0 -0.43" size="0.11 0.045 0.025"
-              rgba="0.3 0.3 0.35 1"/>
+              material="shoe"/>
         <!-- Insertions on the shank axis: quadriceps L_iq = 0.04 m, hamstrings L_ii = 0.05 m
              from the knee (paper section II-A). -->
-        <site name="quadriceps_insertion" class="attachment" pos="0 0.012 -0.04"/>
-        <site name="hamstrings_insertion" class="attachment" pos="0 -0.012 -0.05"/>
+        <site name="quadriceps_insertion" class="attachment" pos="0 0.03 -0.04"/>
+        <site name="hamstrings_insertion" class="attachment" pos="0 -0.03 -0.05"/>
       </body>
     </body>
   </worldbody>
@@ -97,13 +106,14 @@
   <tendon>
     <!-- L_q(Theta) = sqrt(L0^2 - r^2) + r Theta + sqrt(L_iq^2 - r^2) + constant: constant
          moment arm r (paper section II-A, MODEL.md section 2). -->
-    <spatial name="quadriceps" width="0.004" rgba="0.6 0.6 0.6 1">
+    <!-- Tendon width and colour are visual; fesmj's renderer colours them by activation. -->
+    <spatial name="quadriceps" width="0.006" rgba="0.6 0.6 0.6 1">
       <site site="quadriceps_origin"/>
       <geom geom="knee_pulley" sidesite="patella_side"/>
       <site site="quadriceps_insertion"/>
     </spatial>
     <!-- L_h(Theta) = sqrt(L0^2 + L_ii^2 + 2 L0 L_ii cos Theta) (paper section II-A). -->
-    <spatial name="hamstrings" width="0.004" rgba="0.6 0.6 0.6 1">
+    <spatial name="hamstrings" width="0.006" rgba="0.6 0.6 0.6 1">
       <site site="hamstrings_origin"/>
       <site site="hamstrings_insertion"/>
     </spatial>
