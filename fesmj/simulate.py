@@ -223,7 +223,8 @@ def _steps_for(duration_s: float, timestep_s: float, name: str = "duration_s") -
 def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, duration_s: float,
              backend: Backend | str = Backend.MUJOCO, initial: KneeState = KneeState(),
              control_period_steps: int = 1, record_every: int = 1,
-             progress: Callable[[float], None] | None = None) -> SimResult:
+             progress: Callable[[float], None] | None = None,
+             callbacks: str = "auto") -> SimResult:
   """Runs one simulation of the knee under a command source.
 
   Args:
@@ -238,6 +239,9 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     control_period_steps: control period in physics steps (integer >= 1).
     record_every: keep every n-th step (and the last).
     progress: called with the simulated time (s) every 1000 steps and at the end.
+    callbacks: MuJoCo backend's muscle callback: ``compiled`` (numba, :mod:`fesmj.compiled`),
+      ``python`` (the reference path, :mod:`fesmj.callbacks`), or ``auto`` (compiled when numba
+      is installed and no other act_dyn callback is installed; else python). Bit-identical.
 
   Raises:
     InputError: a bad argument or a command outside the stimulator's limits.
@@ -302,11 +306,26 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
       progress(n_steps * h)
 
   if backend is Backend.MUJOCO:
-    with muscle_callbacks(plant):
+    with _callbacks_for(plant, callbacks):
       run()
   else:
     run()
   return partial()
+
+
+CALLBACK_PATHS = ("auto", "compiled", "python")
+
+
+def _callbacks_for(plant: Plant, path: str):
+  """The muscle-callback context of the chosen path (see :func:`simulate`)."""
+  if path not in CALLBACK_PATHS:
+    raise InputError("callbacks", path, f"one of {', '.join(CALLBACK_PATHS)}")
+  from fesmj import compiled
+  from fesmj._callback_state import installed_callbacks
+  if path == "compiled" or (path == "auto" and compiled.available()
+                            and installed_callbacks()["mjcb_act_dyn"] is None):
+    return compiled.compiled_muscle_callbacks(plant)
+  return muscle_callbacks(plant)
 
 
 def _check_step_counts(**counts: int) -> None:

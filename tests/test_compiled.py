@@ -1,0 +1,99 @@
+"""The compiled (numba) muscle callback against the Python reference path: bit for bit."""
+
+import ctypes
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+import fesmj
+from fesmj import compiled
+from fesmj._callback_state import installed_callbacks
+from fesmj.callbacks import muscle_callbacks
+from fesmj.scenarios import SCENARIOS
+from fesmj.tracking import ClosedLoop
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="numba is not installed")
+
+
+def test_struct_offsets_are_derived_and_hold_on_new_instances(paper_plant):
+  offsets = compiled.struct_offsets(paper_plant.model)
+  assert set(offsets) == {f"data.{f}" for f in compiled.DATA_FIELDS} | {
+      f"model.{f}" for f in compiled.MODEL_FIELDS}
+  assert all(v % 8 == 0 for v in offsets.values())
+  assert len({v for k, v in offsets.items() if k.startswith("data.")}) == len(compiled.DATA_FIELDS)
+  d = mujoco.MjData(paper_plant.model)
+  for field in compiled.DATA_FIELDS:
+    word = ctypes.c_uint64.from_address(d._address + offsets[f"data.{field}"]).value
+    assert word == getattr(d, field).ctypes.data
+
+
+def _runs(plant, stim, source, **kwargs):
+  return [fesmj.simulate(plant, stim, source, callbacks=path, **kwargs)
+          for path in ("python", "compiled")]
+
+
+def _assert_identical(a, b):
+  for name in ("angle_rad", "velocity_rad_s", "stiffness_n_per_m", "force_n", "alpha"):
+    assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+@pytest.mark.parametrize("scenario", sorted(SCENARIOS))
+@pytest.mark.parametrize("integrator", ["RK4", "Euler"])
+def test_compiled_path_is_bit_identical_open_loop(stim, scenario, integrator):
+  plant = fesmj.load_plant("paper", integrator=integrator)
+  scen = SCENARIOS[scenario].resolved(stim)
+  python, fast = _runs(plant, stim, fesmj.open_loop(scen.command), duration_s=2.0,
+                       control_period_steps=10)
+  _assert_identical(python, fast)
+
+
+def test_compiled_path_is_bit_identical_in_closed_loop(paper_plant, stim):
+  import controllers
+  from fesmj.references import StepReference
+  runs = []
+  for path in ("python", "compiled"):
+    ctrl = controllers.make_controller("hosm", stim=stim)
+    loop = ClosedLoop(ctrl, StepReference(holds=((0.3, 3.0, 120.0),)))
+    runs.append(fesmj.simulate(paper_plant, stim, loop, duration_s=1.5, callbacks=path))
+  _assert_identical(*runs)
+  assert runs[0].angle_deg.max() > 100  # it moved
+
+
+def test_compiled_block_restores_the_previous_callback_on_errors(paper_plant):
+  with pytest.raises(ZeroDivisionError):
+    with compiled.compiled_muscle_callbacks(paper_plant):
+      assert installed_callbacks()["mjcb_act_dyn"] is not None
+      raise ZeroDivisionError("inside the block")
+  assert installed_callbacks()["mjcb_act_dyn"] is None
+
+
+def test_auto_uses_python_when_another_callback_is_installed(paper_plant, stim):
+  # The compiled callback cannot delegate calls for other models; nested blocks take the
+  # Python path, which can.
+  with muscle_callbacks(paper_plant):
+    with pytest.raises(RuntimeError, match="another mjcb_act_dyn"):
+      with compiled.compiled_muscle_callbacks(paper_plant):
+        pass
+    run = fesmj.simulate(paper_plant, stim, fesmj.open_loop(lambda t: fesmj.StimulationCommand()),
+                         duration_s=0.01)
+  assert len(run.time_s) == 101
+
+
+def test_bad_callback_path_is_an_input_error(paper_plant, stim):
+  with pytest.raises(fesmj.InputError, match="callbacks='numba'.*auto, compiled, python"):
+    fesmj.simulate(paper_plant, stim, fesmj.open_loop(lambda t: fesmj.StimulationCommand()),
+                   duration_s=0.01, callbacks="numba")
+
+
+def test_compiled_code_is_cached_on_disk(tmp_path):
+  code = ("import fesmj; from fesmj import compiled; p = fesmj.load_plant('paper'); "
+          "c = compiled.compiled_muscle_callbacks(p); print(c._cfunc.cache_hits)")
+  env = {**__import__("os").environ, "FESMJ_CACHE_DIR": str(tmp_path)}
+  first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+  second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+  assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
+  assert first.stdout.strip() == "0" and second.stdout.strip() == "1"
+  assert len(list(tmp_path.glob("fesmj_act_dyn_*.py"))) == 1
