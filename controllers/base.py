@@ -29,7 +29,7 @@ from fesmj.muscle import StimulationCommand
 from fesmj.params import apply_overrides, documented, quantity, validate_fields
 
 __all__ = ["Controller", "ControlSignals", "CoContractionParams", "CoContraction",
-           "sliding_variable", "sign", "SIGN_ZERO"]
+           "sliding_variable", "sign", "SIGN_ZERO", "allocate"]
 
 
 #: |x| at or below which sign(x) is 0 [choice]. At an exact rest (90 deg, no velocity) s is
@@ -104,16 +104,23 @@ class CoContraction:
     self.max_current_ma = float(max_current_ma)
 
   def __call__(self, u: float) -> StimulationCommand:
-    p, i_max = self.params, self.max_current_ma
-    drive = min(abs(u) / p.u_nom, 1.0) * i_max
-    if u > 0.0:
-      i_q, i_h = drive, p.xi_q * drive
-    elif u < 0.0:
-      i_q, i_h = p.xi_h * drive, drive
-    else:
-      i_q = i_h = 0.0
-    return StimulationCommand(current_q_ma=min(i_q, i_max), current_h_ma=min(i_h, i_max),
-                              pulse_width_us=p.pulse_width_us)
+    p = self.params
+    i_q, i_h = allocate(u, p.xi_q, p.xi_h, p.u_nom, self.max_current_ma)
+    return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h, pulse_width_us=p.pulse_width_us)
+
+
+def allocate(u: float, xi_q: float, xi_h: float, u_nom: float,
+             max_current_ma: float) -> tuple[float, float]:
+  """(I_q, I_h) in mA for control u [paper eqs. 11-12 with |u|, MODEL.md section 6]; plain
+  numbers, also compiled by :mod:`fesmj.fastloop`."""
+  drive = min(abs(u) / u_nom, 1.0) * max_current_ma
+  if u > 0.0:
+    i_q, i_h = drive, xi_q * drive
+  elif u < 0.0:
+    i_q, i_h = xi_h * drive, drive
+  else:
+    i_q = i_h = 0.0
+  return min(i_q, max_current_ma), min(i_h, max_current_ma)
 
 
 class Controller(abc.ABC):

@@ -37,7 +37,8 @@ from controllers.differentiators import FiniteDifference, LevantDifferentiator
 from fesmj.errors import InputError
 from fesmj.params import documented, enum_quantity, quantity, validate_fields
 
-__all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve"]
+__all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve",
+           "prescribed_convergence_step"]
 
 
 class Differentiator(enum.Enum):
@@ -78,6 +79,16 @@ def convergence_curve(y1: float, gain: float, exponent: float) -> float:
   return -gain * abs(y1) ** exponent * sign(y1)
 
 
+def prescribed_convergence_step(u: float, y1: float, y2: float, period_s: float,
+                                max_rate: float, gain: float, exponent: float,
+                                decay: float) -> float:
+  """One sample of paper eq. 8: u exp(-T) where |u| > 1 (decay = exp(-T)), else
+  u - T V_M sign(y2 - g(y1)); plain numbers, also compiled by :mod:`fesmj.fastloop`."""
+  if abs(u) > 1.0:
+    return u * decay
+  return u - period_s * max_rate * sign(y2 - convergence_curve(y1, gain, exponent))
+
+
 class PrescribedConvergence(Controller):
   """HOSM with the prescribed convergence law (paper eqs. 3, 8, 9, 13), sampled at T."""
 
@@ -100,11 +111,6 @@ class PrescribedConvergence(Controller):
     y1 = sliding_variable(angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s,
                           p.slope_per_s)
     y2 = self._diff(y1)
-    u = self._u
-    if abs(u) > 1.0:
-      u *= self._decay
-    else:
-      u -= self.period_s * p.max_rate_per_s * sign(
-          y2 - convergence_curve(y1, p.convergence_gain, p.exponent))
-    self._u = u
-    return y1, u
+    self._u = prescribed_convergence_step(self._u, y1, y2, self.period_s, p.max_rate_per_s,
+                                          p.convergence_gain, p.exponent, self._decay)
+    return y1, self._u

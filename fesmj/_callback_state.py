@@ -32,3 +32,34 @@ def callbacks_suspended() -> Iterator[None]:
   finally:
     for name, fn in saved.items():
       getattr(mujoco, f"set_{name}")(fn)
+
+
+class ActDynBlock:
+  """Base of the ``with`` blocks that install an ``mjcb_act_dyn``: installs
+  :meth:`_installed` on entry, restores the previous callback on exit (also on exceptions).
+  Not re-entrant; :meth:`_check_entry` may refuse to enter."""
+
+  _previous = None
+  _active = False
+
+  def _installed(self):
+    raise NotImplementedError
+
+  def _check_entry(self) -> None:
+    pass
+
+  def __enter__(self):
+    if self._active:
+      raise RuntimeError(f"{type(self).__name__} is not re-entrant; make a new one")
+    self._check_entry()
+    self._previous = mujoco.get_mjcb_act_dyn()
+    mujoco.set_mjcb_act_dyn(self._installed())
+    self._active = True
+    return self
+
+  def __exit__(self, *exc_info) -> None:
+    try:
+      mujoco.set_mjcb_act_dyn(self._previous)
+    finally:
+      self._active = False
+      self._previous = None

@@ -17,7 +17,7 @@ from typing import Callable
 
 import mujoco
 
-from fesmj._callback_state import CALLBACK_NAMES, installed_callbacks
+from fesmj._callback_state import CALLBACK_NAMES, ActDynBlock, installed_callbacks
 from fesmj.errors import FesmjError
 from fesmj.model import MUSCLE_NAMES, Plant, check_muscle_actuators
 from fesmj.muscle import contractile_rates
@@ -29,7 +29,7 @@ class CallbackBindingError(FesmjError, RuntimeError):
   """fesmj's callbacks were called for a model they are not bound to."""
 
 
-class muscle_callbacks:  # noqa: N801 - used like a function: ``with muscle_callbacks(plant):``
+class muscle_callbacks(ActDynBlock):  # noqa: N801 - used like a function: ``with muscle_callbacks(plant):``
   """Context manager installing the muscle dynamics callback for one compiled model.
 
   Takes a :class:`~fesmj.model.Plant` or a compiled ``MjModel`` with fesmj's two muscle
@@ -52,7 +52,6 @@ class muscle_callbacks:  # noqa: N801 - used like a function: ``with muscle_call
       self._muscles[i] = (int(m.actuator_actadr[i]), float(p[0]), float(p[1]), float(p[2]),
                           float(p[3]))
     self._previous: Callable | None = None
-    self._active = False
 
   def _act_dyn(self, m: mujoco.MjModel, d: mujoco.MjData, i: int) -> float:
     if m is not self._model:
@@ -73,17 +72,5 @@ class muscle_callbacks:  # noqa: N801 - used like a function: ``with muscle_call
     d.act_dot[adr + 1] = force_rate
     return 0.0  # ignored by MuJoCo for actuators with more than one state
 
-  def __enter__(self) -> "muscle_callbacks":
-    if self._active:
-      raise RuntimeError("muscle_callbacks is not re-entrant; make a new one")
-    self._previous = mujoco.get_mjcb_act_dyn()
-    mujoco.set_mjcb_act_dyn(self._act_dyn)
-    self._active = True
-    return self
-
-  def __exit__(self, *exc_info) -> None:
-    try:
-      mujoco.set_mjcb_act_dyn(self._previous)
-    finally:
-      self._active = False
-      self._previous = None
+  def _installed(self):
+    return self._act_dyn

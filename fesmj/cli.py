@@ -5,6 +5,9 @@
               [--json] [--out DIR] [--no-plots] [--preset NAME] [--set KEY=VALUE ...]
     fesmj render RUN_DIR | SCENARIO [--out FILE.mp4] [--fps F] [--width W] [--height H]
                  [--speed X] [--panel-width P]
+    fesmj sweep SCENARIO --n N --uncertainty FRACTION --out DIR [--workers K]
+                [--scheduler ADDRESS] [--seed S] [--controller NAME] [--disturbance-nm A]
+    fesmj bench [--json] [--steps N] [--rounds R] [--no-scenario]
     fesmj list
 
 Errors in the input print one line, ``fesmj: error: ...``, and exit with status 2; a diverging
@@ -78,6 +81,21 @@ def _build_parser() -> argparse.ArgumentParser:
   cmp.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
   _add_run_parser(sub)
   _add_render_parser(sub)
+  bench = sub.add_parser("bench", help="cost per step of each path vs MuJoCo's built-in muscle",
+                         description="Measures, interleaved in one run, the microseconds per "
+                                     "physics step of MuJoCo's built-in muscle on the same "
+                                     "geometry (the reference), fesmj with Python callbacks, "
+                                     "fesmj compiled, and the analytic twin, for Euler, "
+                                     "implicitfast and RK4; and the 12 s step scenario end to "
+                                     "end.")
+  bench.add_argument("--json", action="store_true", help="print the report as one JSON object")
+  bench.add_argument("--steps", type=_int_arg("--steps"), default=20000,
+                     help="physics steps per measurement (default 20000)")
+  bench.add_argument("--rounds", type=_int_arg("--rounds"), default=5,
+                     help="interleaved rounds; medians are reported (default 5)")
+  bench.add_argument("--no-scenario", action="store_true",
+                     help="skip the end-to-end 12 s step scenario and the start-up time")
+  _add_sweep_parser(sub)
   lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
   lst.add_argument("--preset", default="paper", help="show parameter values of this preset")
   lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
@@ -262,6 +280,96 @@ def _frame_progress():
   return show
 
 
+def _add_sweep_parser(sub) -> None:
+  import controllers
+  from fesmj.tracking import SCENARIOS
+
+  sw = sub.add_parser("sweep", help="Monte Carlo robustness sweep over model uncertainty",
+                      description="Runs a scenario on N knees whose F0, K0, U_c, U_r, "
+                                  "recruitment threshold, shank mass and inertia are each drawn "
+                                  "within +-FRACTION (seeded), on local worker processes or a "
+                                  "Dask cluster, and writes runs.csv, summary.json, sweep.png.")
+  sw.add_argument("scenario", help=f"one of {', '.join(SCENARIOS)}")
+  sw.add_argument("--n", type=_int_arg("--n"), required=True, help="number of runs")
+  sw.add_argument("--uncertainty", type=_float_arg("--uncertainty"), required=True,
+                  metavar="FRACTION", help="relative half-width of the uniform draws, [0, 1)")
+  sw.add_argument("--out", required=True, metavar="DIR", help="folder for the results")
+  sw.add_argument("--seed", type=_int_arg("--seed"), default=0, help="random seed (default 0)")
+  sw.add_argument("--workers", type=_int_arg("--workers"), default=1,
+                  help="local worker processes (default 1)")
+  sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                  help="run on this Dask distributed scheduler (e.g. tcp://host:8786)")
+  sw.add_argument("--controller", default=controllers.DEFAULT_CONTROLLER,
+                  help=f"one of {', '.join(controllers.CONTROLLERS)}")
+  sw.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
+  sw.add_argument("--preset", default="paper", help="body preset")
+  sw.add_argument("--disturbance-nm", type=_float_arg("--disturbance-nm"), default=0.0,
+                  help="external torque step (N m, random sign and onset, 1 s) in every run")
+  sw.add_argument("--duration-s", type=_positive_float("--duration-s"), default=None,
+                  help="simulated time per run in s (default: the scenario's)")
+  sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                  help="override applied to every run before the draws, as for fesmj run")
+  sw.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+  sw.add_argument("--no-plots", action="store_true", help="skip sweep.png")
+
+
+def _sweep(args) -> int:
+  from fesmj.params import parse_override_args
+  from fesmj.sweep import SweepConfig, _progress_bar, run_sweep
+  from fesmj.tracking import SCENARIOS
+  import controllers
+
+  if args.scenario not in SCENARIOS:
+    raise InputError("scenario", args.scenario, f"one of {', '.join(SCENARIOS)}")
+  controllers._controller_class(args.controller)
+  cfg = SweepConfig(scenario=args.scenario, n=args.n, uncertainty=args.uncertainty,
+                    seed=args.seed, controller=args.controller, backend=args.backend,
+                    preset=args.preset, disturbance_nm=args.disturbance_nm,
+                    duration_s=args.duration_s,
+                    overrides=tuple(parse_override_args(args.overrides).items()))
+  summary = run_sweep(cfg, args.out, workers=args.workers, scheduler=args.scheduler,
+                      progress=None if args.json else _progress_bar(), plot=not args.no_plots)
+  if args.json:
+    print(json.dumps(summary, default=str), flush=True)
+    return 0
+  frac = summary["fraction_meeting_bar"]
+  rms = summary["rms_error_deg"]
+  print(f"fesmj sweep: {cfg.controller} on {cfg.scenario}, {summary['finished']} of {cfg.n} runs "
+        f"(+-{100 * cfg.uncertainty:g} %, seed {cfg.seed}): {summary['ok']} ok, "
+        f"{summary['failed']} failed, {summary['wall_s']:.1f} s wall")
+  if rms.get("n"):
+    print(f"  RMS error median {rms['median']:.2f} deg (5-95 %: {rms['p5']:.2f}-{rms['p95']:.2f})"
+          f"; meeting the step bar: {'n/a' if frac is None else f'{100 * frac:.0f} %'}")
+  print(f"  wrote {args.out}/runs.csv, summary.json" + ("" if args.no_plots else ", sweep.png"))
+  return 0
+
+
+def _bench(args) -> int:
+  from fesmj.bench import BENCH_INTEGRATORS, run_bench
+  report = run_bench(steps=args.steps, rounds=args.rounds, scenario=not args.no_scenario)
+  if args.json:
+    print(json.dumps(report), flush=True)
+    return 0
+  print(f"fesmj bench: us per physics step, median of {args.rounds} interleaved rounds of "
+        f"{args.steps} steps (ratio to MuJoCo's built-in muscle in the same round)")
+  print(f"  {'path':12s}" + "".join(f"{i:>22s}" for i in BENCH_INTEGRATORS))
+  for name in ("reference", "python", "compiled", "analytic"):
+    row = report[f"{name}_us_per_step"]
+    cells = []
+    for i in BENCH_INTEGRATORS:
+      ratio = report["ratio_to_reference"].get(name, {}).get(i)
+      cells.append(f"{row[i]:8.2f}" + (f" ({ratio:5.2f}x)" if ratio else "         "))
+    print(f"  {name:12s}" + "".join(f"{c:>22s}" for c in cells))
+  if "steps_scenario_wall_s" in report:
+    w = report["steps_scenario_wall_s"]
+    print(f"  12 s step scenario (HOSM, 1e-4 s RK4) end to end, compiled loop: MuJoCo "
+          f"{w['mujoco']:.2f} s ({report['closed_loop_ratio_to_reference']:.2f}x the reference "
+          f"per step), analytic twin {w['analytic']:.3f} s; Python loop: MuJoCo "
+          f"{w['mujoco_python_loop']:.2f} s, twin {w['analytic_python_loop']:.2f} s")
+    print(f"  start-up (import, model, cached compiled code): {report['startup_s']:.2f} s")
+  return 0
+
+
 def _run(args) -> int:
   from fesmj.params import parse_override_args
   from fesmj.run_outputs import write_failure, write_run_outputs
@@ -442,6 +550,10 @@ def main(argv: Sequence[str] | None = None) -> int:
       return _compare(args)
     if args.command == "run":
       return _run(args)
+    if args.command == "sweep":
+      return _sweep(args)
+    if args.command == "bench":
+      return _bench(args)
     if args.command == "render":
       args.argv = list(argv if argv is not None else sys.argv[1:])
       return _render(args)

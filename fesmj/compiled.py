@@ -33,7 +33,7 @@ from pathlib import Path
 
 import mujoco
 
-from fesmj._callback_state import installed_callbacks
+from fesmj._callback_state import ActDynBlock, installed_callbacks
 from fesmj.model import Plant, check_muscle_actuators
 
 __all__ = ["available", "struct_offsets", "compiled_muscle_callbacks", "cache_dir",
@@ -181,7 +181,7 @@ def _callback_for(offsets: dict[str, int]):
   return module.act_dyn
 
 
-class compiled_muscle_callbacks:  # noqa: N801 - used like a function, as muscle_callbacks
+class compiled_muscle_callbacks(ActDynBlock):  # noqa: N801 - used like a function, as muscle_callbacks
   """Installs the compiled muscle callback inside a ``with`` block; restores the previous one.
 
   Raises ``RuntimeError`` on entry if another ``mjcb_act_dyn`` is already installed (use the
@@ -192,22 +192,10 @@ class compiled_muscle_callbacks:  # noqa: N801 - used like a function, as muscle
     m = plant.model if isinstance(plant, Plant) else plant
     check_muscle_actuators(m)
     self._cfunc = _callback_for(struct_offsets(m))  # kept alive while installed
-    self._previous = None
-    self._active = False
 
-  def __enter__(self) -> "compiled_muscle_callbacks":
-    if self._active:
-      raise RuntimeError("compiled_muscle_callbacks is not re-entrant; make a new one")
+  def _check_entry(self) -> None:
     if installed_callbacks().get("mjcb_act_dyn") is not None:
       raise RuntimeError("another mjcb_act_dyn is installed; nest with muscle_callbacks")
-    self._previous = mujoco.get_mjcb_act_dyn()
-    mujoco.set_mjcb_act_dyn(self._cfunc.ctypes)
-    self._active = True
-    return self
 
-  def __exit__(self, *exc_info) -> None:
-    try:
-      mujoco.set_mjcb_act_dyn(self._previous)
-    finally:
-      self._active = False
-      self._previous = None
+  def _installed(self):
+    return self._cfunc.ctypes

@@ -115,16 +115,24 @@ def recruitment(current_ma: float, pulse_width_us: float, stim: StimulationParam
   """Recruited fibre fraction alpha = R(I, PW) in [0, 1] (MODEL.md section 5) [choice].
 
   Monotone in the charge Q = I PW (uC): zero up to the threshold Q_th, one from the saturation
-  Q_sat, ``stim.recruitment`` in between.
+  Q_sat, ``stim.recruitment`` in between (:func:`recruited_fraction`).
   """
+  return recruited_fraction(current_ma, pulse_width_us, stim.threshold_charge_uc,
+                            stim.saturation_charge_uc,
+                            stim.recruitment is RecruitmentShape.SMOOTHSTEP)
+
+
+def recruited_fraction(current_ma: float, pulse_width_us: float, threshold_uc: float,
+                       saturation_uc: float, smoothstep: bool) -> float:
+  """:func:`recruitment` on plain numbers (also compiled by :mod:`fesmj.fastloop`)."""
   charge_uc = current_ma * pulse_width_us * 1e-3  # mA * us = nC
-  span_uc = stim.saturation_charge_uc - stim.threshold_charge_uc
-  x = (charge_uc - stim.threshold_charge_uc) / span_uc
+  span_uc = saturation_uc - threshold_uc
+  x = (charge_uc - threshold_uc) / span_uc
   if x <= 0.0:
     return 0.0
   if x >= 1.0:
     return 1.0
-  if stim.recruitment is RecruitmentShape.SMOOTHSTEP:
+  if smoothstep:
     return x * x * (3.0 - 2.0 * x)
   return x
 
@@ -136,14 +144,23 @@ def chemical_input(current_ma: float, time_s: float, stim: StimulationParams) ->
   I > 0, -U_r otherwise. Pulse-train mode: pulses at t = k/f on the stimulator's clock; u = +U_c
   during ``pulse_active_s`` after each pulse while I > 0, -U_r between pulses and when off.
   """
+  return chemical_rate(current_ma, time_s, stim.contraction_rate_per_s,
+                       stim.relaxation_rate_per_s, stim.mode is StimulationMode.PULSE_TRAIN,
+                       stim.frequency_hz, stim.pulse_active_s)
+
+
+def chemical_rate(current_ma: float, time_s: float, contraction_rate: float,
+                  relaxation_rate: float, pulse_train: bool, frequency_hz: float,
+                  pulse_active_s: float) -> float:
+  """:func:`chemical_input` on plain numbers (also compiled by :mod:`fesmj.fastloop`)."""
   if current_ma <= 0.0:
-    return -stim.relaxation_rate_per_s
-  if stim.mode is StimulationMode.PULSE_TRAIN:
-    period = 1.0 / stim.frequency_hz
-    phase = time_s - math.floor(time_s * stim.frequency_hz) * period
-    if phase >= stim.pulse_active_s:
-      return -stim.relaxation_rate_per_s
-  return stim.contraction_rate_per_s
+    return -relaxation_rate
+  if pulse_train:
+    period = 1.0 / frequency_hz
+    phase = time_s - math.floor(time_s * frequency_hz) * period
+    if phase >= pulse_active_s:
+      return -relaxation_rate
+  return contraction_rate
 
 
 @dataclasses.dataclass(frozen=True)

@@ -224,7 +224,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
              backend: Backend | str = Backend.MUJOCO, initial: KneeState = KneeState(),
              control_period_steps: int = 1, record_every: int = 1,
              progress: Callable[[float], None] | None = None,
-             callbacks: str = "auto") -> SimResult:
+             callbacks: str = "auto",
+             external_torque: Callable[[float], float] | None = None) -> SimResult:
   """Runs one simulation of the knee under a command source.
 
   Args:
@@ -242,6 +243,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     callbacks: MuJoCo backend's muscle callback: ``compiled`` (numba, :mod:`fesmj.compiled`),
       ``python`` (the reference path, :mod:`fesmj.callbacks`), or ``auto`` (compiled when numba
       is installed and no other act_dyn callback is installed; else python). Bit-identical.
+    external_torque: t (s) -> torque (N m, flexing positive) applied to the knee over each
+      step from t (MuJoCo's ``qfrc_applied``); MuJoCo backend only.
 
   Raises:
     InputError: a bad argument or a command outside the stimulator's limits.
@@ -250,6 +253,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
   """
   backend = _backend(backend)
   _check_step_counts(control_period_steps=control_period_steps, record_every=record_every)
+  if external_torque is not None and backend is not Backend.MUJOCO:
+    raise InputError("external_torque", "given", "None with the analytic backend (MuJoCo only)")
   params = plant.params
   initial.check(params)
   h = plant.timestep_s
@@ -286,6 +291,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
       inputs = direct if direct is not None else muscle_inputs(cmd, t, stim)
       if n % record_every == 0:
         rows.append((t, *x, *inputs, *currents))
+      if external_torque is not None:
+        stepper.d.qfrc_applied[plant.dof_adr] = external_torque(t)
       ok = stepper.step(inputs)
       x_next = stepper.state()
       if not ok or not all(math.isfinite(v) for v in x_next):

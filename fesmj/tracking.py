@@ -184,12 +184,17 @@ class ClosedLoop:
 
   def signals_at(self, time_s: np.ndarray) -> dict[str, np.ndarray]:
     """(N,) arrays ``s`` (rad/s) and ``u`` (-) held from the last sample at or before each time."""
-    log = np.array(self._log, dtype=float).reshape(-1, 5)
-    if not len(log):
-      nan = np.full(len(time_s), np.nan)
-      return dict(s=nan, u=nan)
-    idx = np.clip(np.searchsorted(log[:, 0], time_s + 1e-12, side="right") - 1, 0, len(log) - 1)
-    return dict(s=log[idx, 3], u=log[idx, 4])
+    return held_signals(np.array(self._log, dtype=float).reshape(-1, 5), time_s)
+
+
+def held_signals(log: np.ndarray, time_s: np.ndarray) -> dict[str, np.ndarray]:
+  """``s`` and ``u`` of a (n, 5) sample log (t, ref, ref rate, s, u), zero-order held at
+  ``time_s``."""
+  if not len(log):
+    nan = np.full(len(time_s), np.nan)
+    return dict(s=nan, u=nan)
+  idx = np.clip(np.searchsorted(log[:, 0], time_s + 1e-12, side="right") - 1, 0, len(log) - 1)
+  return dict(s=log[idx, 3], u=log[idx, 4])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -309,7 +314,8 @@ def run_tracking(scenario: str | None = DEFAULT_SCENARIO, *, controller: str = "
                  overrides: Mapping[str, Any] | None = None, duration_s: float | None = None,
                  reference_csv: str | Path | None = None, timestep_s: float | None = None,
                  integrator: str | None = None, record_every: int = 1,
-                 progress: bool = False) -> TrackingRun:
+                 progress: bool = False, disturbance: dict | None = None,
+                 fast: bool = True) -> TrackingRun:
   """Runs one closed-loop scenario.
 
   Args:
@@ -324,6 +330,10 @@ def run_tracking(scenario: str | None = DEFAULT_SCENARIO, *, controller: str = "
     timestep_s, integrator: physics step and MuJoCo integrator (default the MJCF's).
     record_every: keep every n-th physics step.
     progress: show a progress bar on stderr (if it is a terminal and the run takes > 1 s).
+    disturbance: ``{"onset_frac": f, "torque_nm": A}``: an external torque A (N m, flexing
+      positive) on the knee for 1 s from f * (duration - 1) s (MuJoCo backend only).
+    fast: run the compiled loop (:mod:`fesmj.fastloop`) where it applies (HOSM on MuJoCo);
+      bit-identical to the Python loop, which ``fast=False`` forces.
 
   Raises:
     InputError: bad input (named field, value and what is allowed), before simulating.
@@ -342,15 +352,31 @@ def run_tracking(scenario: str | None = DEFAULT_SCENARIO, *, controller: str = "
   control_steps = period_to_steps(ctrl.period_s, plant.timestep_s, "ctrl.period_s")
   loop = ClosedLoop(ctrl, scen.reference)
   bar = _Progress(scen.duration_s, progress)
+  torque = None
+  if disturbance is not None and disturbance.get("torque_nm"):
+    onset = disturbance["onset_frac"] * max(scen.duration_s - 1.0, 0.0)
+    amplitude = float(disturbance["torque_nm"])
+
+    def torque(t: float) -> float:
+      return amplitude if onset <= t < onset + 1.0 else 0.0
+  from fesmj import fastloop
+  backend_name = backend.value if isinstance(backend, Backend) else backend
+  log = None
   try:
-    sim = simulate(plant, stim, loop, duration_s=scen.duration_s, backend=backend,
-                   initial=KneeState(), control_period_steps=control_steps,
-                   record_every=record_every, progress=bar)
+    if fast and fastloop.supports(ctrl, backend_name, torque):
+      sim, log = fastloop.run_hosm(plant, stim, ctrl, scen.reference, backend=backend_name,
+                                   duration_s=scen.duration_s,
+                                   control_period_steps=control_steps,
+                                   record_every=record_every, initial=KneeState())
+    else:
+      sim = simulate(plant, stim, loop, duration_s=scen.duration_s, backend=backend,
+                     initial=KneeState(), control_period_steps=control_steps,
+                     record_every=record_every, progress=bar, external_torque=torque)
   finally:
     bar.close()
   t = sim.time_s
   ref = np.array([scen.reference(float(x)) for x in t], dtype=float).reshape(-1, 2)
-  sig = loop.signals_at(t)
+  sig = loop.signals_at(t) if log is None else held_signals(log, t)
   metrics = tracking_metrics(t, sim.angle_deg, np.degrees(ref[:, 0]), sim.current_ma,
                              sim.pulse_width_us, step_times_s=scen.step_times_s(),
                              frequency_hz=stim.frequency_hz,

@@ -97,3 +97,82 @@ def test_compiled_code_is_cached_on_disk(tmp_path):
   assert first.returncode == 0 and second.returncode == 0, first.stderr + second.stderr
   assert first.stdout.strip() == "0" and second.stdout.strip() == "1"
   assert len(list(tmp_path.glob("fesmj_act_dyn_*.py"))) == 1
+
+
+def _tracking_pair(**kwargs):
+  from fesmj.tracking import run_tracking
+  return [run_tracking(fast=fast, **kwargs) for fast in (False, True)]
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "analytic"])
+@pytest.mark.parametrize("scenario, overrides, integrator", [
+    ("steps", {}, None),
+    ("onoff", {"stim.mode": "pulse_train", "stim.recruitment": "smoothstep"}, None),
+    ("steps", {"ctrl.period_s": "1e-3", "ctrl.max_rate_per_s": "40"}, "Euler"),
+    ("steps", {}, "implicitfast")])
+def test_compiled_closed_loop_is_bit_identical_to_the_python_loop(scenario, overrides,
+                                                                  integrator, backend):
+  python, fast = _tracking_pair(scenario=scenario, duration_s=4.5, overrides=overrides,
+                                integrator=integrator, backend=backend)
+  for name in ("time_s", "angle_rad", "velocity_rad_s", "force_n", "stiffness_n_per_m",
+               "current_ma", "alpha", "chemical_input_per_s", "pulse_width_us"):
+    assert np.array_equal(getattr(python.sim, name), getattr(fast.sim, name)), name
+  assert np.array_equal(python.sliding, fast.sliding)
+  assert np.array_equal(python.control, fast.control)
+  assert python.metrics["hold_rms_error_deg"] == fast.metrics["hold_rms_error_deg"]
+
+
+def test_compiled_loop_only_where_it_applies():
+  import controllers
+  from fesmj import fastloop
+  stim = fesmj.StimulationParams()
+  hosm = controllers.make_controller("hosm", stim=stim)
+  assert fastloop.supports(hosm, "mujoco", None)
+  assert fastloop.supports(hosm, "analytic", None)
+  assert not fastloop.supports(hosm, "bullet", None)
+  assert not fastloop.supports(hosm, "mujoco", lambda t: 0.0)
+  assert not fastloop.supports(controllers.make_controller("pid", stim=stim), "mujoco", None)
+  levant = controllers.make_controller("hosm", {"differentiator": "levant"}, stim=stim)
+  assert not fastloop.supports(levant, "mujoco", None)
+
+
+def test_compiled_twin_stops_at_the_joint_range_like_the_python_twin():
+  from fesmj.tracking import run_tracking
+  errors = []
+  for fast in (False, True):
+    with pytest.raises(fesmj.JointRangeExceeded) as info:
+      run_tracking("steps", backend="analytic", fast=fast, duration_s=3.0,
+                   overrides={"ctrl.max_rate_per_s": "200", "ctrl.xi_q": "0.6",
+                              "ctrl.xi_h": "0.6"})
+    errors.append(info.value)
+  assert errors[0].time_s == errors[1].time_s and errors[0].state == errors[1].state
+  assert str(errors[0]) == str(errors[1])
+
+
+def test_compiled_loop_stops_with_time_state_and_partial_result(tmp_path, monkeypatch):
+  # A 0.1 g shank with a 1e-2 s step: RK4 is unstable (natural frequency ~1000 rad/s) and the
+  # state blows up; both loops must stop at the same time with the same state and partial run.
+  monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT here
+  from fesmj.tracking import run_tracking
+  errors = []
+  for fast in (False, True):
+    with pytest.raises(fesmj.SimulationDiverged) as info:
+      run_tracking("steps", fast=fast, duration_s=3.0, timestep_s=1e-2,
+                   overrides={"ctrl.period_s": "1e-2", "body.mass_kg": "1e-4",
+                              "body.inertia_kgm2": "1e-6"})
+    errors.append(info.value)
+  python, fast = errors
+  assert python.time_s == fast.time_s == pytest.approx(1.12)
+  assert python.state == fast.state
+  assert np.array_equal(python.partial.angle_rad, fast.partial.angle_rad)
+
+
+@pytest.mark.parametrize("backend", ["mujoco", "analytic"])
+def test_compiled_loop_records_every_nth_step_like_the_python_loop(backend):
+  # A duration that is not a whole number of recording strides, on the gait reference.
+  python, fast = _tracking_pair(scenario="gait", duration_s=3.3333, record_every=7,
+                                backend=backend, overrides={"ctrl.max_rate_per_s": "40"})
+  assert python.sim.time_s.shape == fast.sim.time_s.shape
+  assert np.array_equal(python.sim.time_s, fast.sim.time_s)
+  assert np.array_equal(python.sim.angle_rad, fast.sim.angle_rad)
+  assert np.array_equal(python.control, fast.control)

@@ -1,0 +1,171 @@
+"""The compiled closed loop: the HOSM controller, the stimulator and MuJoCo's step in one
+numba-compiled loop, bit-identical to :func:`fesmj.simulate.simulate` with
+:class:`fesmj.tracking.ClosedLoop` (tested).
+
+The Python loop costs about 10 us per physics step in interpreter overhead (controller object,
+command record, input mapping, recording), twice MuJoCo's own step. Here the same pure
+functions the Python path calls (:func:`controllers.base.sliding_variable`,
+:func:`controllers.hosm.prescribed_convergence_step`, :func:`controllers.base.allocate`,
+:func:`fesmj.muscle.recruited_fraction`, :func:`fesmj.muscle.chemical_rate`) are compiled with
+``numba.njit`` (no fast-math: the same IEEE operations in the same order) and called from one
+compiled loop, which calls ``mj_step`` through its C address (taken from MuJoCo's own shared
+library at run time, so nothing process-specific is compiled in and the code is cached on
+disk). The muscles come from the compiled ``mjcb_act_dyn`` (:mod:`fesmj.compiled`), installed
+around the loop. The reference is sampled at the control instants beforehand, in Python.
+
+The analytic twin gets the same treatment (its RK4 and semi-implicit Euler compiled from the
+same expressions as :mod:`fesmj.analytic`). Supported: either backend, the ``hosm`` controller
+with the finite-difference y2 and no feedforward, any reference and stimulation mode, no
+external torque. Anything else runs the
+Python loop (:func:`supports` says which); results are the same either way.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import time
+
+import mujoco
+import numpy as np
+
+from fesmj.errors import InputError, SimulationDiverged
+
+__all__ = ["supports", "run_hosm"]
+
+_STEP_ADDRESS: int | None = None
+
+
+def _mj_step_address() -> int:
+  global _STEP_ADDRESS
+  if _STEP_ADDRESS is None:
+    folder = os.path.dirname(mujoco.__file__)
+    names = sorted(f for f in os.listdir(folder) if f.startswith("libmujoco.so"))
+    if not names:
+      raise RuntimeError("MuJoCo's shared library was not found next to the mujoco package")
+    lib = ctypes.CDLL(os.path.join(folder, names[-1]))
+    _STEP_ADDRESS = int(ctypes.cast(lib.mj_step, ctypes.c_void_p).value)
+  return _STEP_ADDRESS
+
+
+def supports(controller, backend: str, external_torque) -> bool:
+  """Whether :func:`run_hosm_mujoco` can run this combination (else use the Python loop)."""
+  from controllers.hosm import Differentiator, PrescribedConvergence
+  from fesmj import compiled
+  from fesmj._callback_state import installed_callbacks
+  return (compiled.available() and backend in ("mujoco", "analytic") and external_torque is None
+          and type(controller) is PrescribedConvergence and controller.feedforward is None
+          and controller.params.differentiator is Differentiator.FINITE_DIFFERENCE
+          and installed_callbacks()["mjcb_act_dyn"] is None)
+
+
+def _time_view(data: mujoco.MjData) -> np.ndarray:
+  """A (1,) float64 view of ``data.time`` (offset found by a distinctive value, verified)."""
+  saved = data.time
+  probe = 8765.4321
+  data.time = probe
+  target = int(np.float64(probe).view(np.uint64))
+  offset = None
+  for k in range(1 << 20):  # stops at the first hit, inside the struct
+    if ctypes.c_uint64.from_address(data._address + 8 * k).value == target:
+      offset = 8 * k
+      break
+  data.time = saved
+  if offset is None:
+    raise RuntimeError("could not locate mjData.time")
+  view = np.ctypeslib.as_array((ctypes.c_double * 1).from_address(data._address + offset))
+  data.time = 1.25
+  ok = view[0] == 1.25
+  data.time = saved
+  if not ok:
+    raise RuntimeError("mjData.time offset did not verify")
+  return view
+
+
+def run_hosm(plant, stim, controller, reference, *, backend: str, duration_s: float,
+             control_period_steps: int, record_every: int, initial):
+  """Runs the compiled loop on ``backend`` (``mujoco`` or ``analytic``); returns
+  (SimResult, log (n_samples, 5): t, ref, ref rate, s, u).
+
+  Raises :class:`SimulationDiverged` / :class:`JointRangeExceeded` (with the partial result)
+  as the Python loop does.
+  """
+  from controllers.base import SIGN_ZERO
+  from fesmj import analytic
+  from fesmj.errors import JointRangeExceeded
+  from fesmj.params import RecruitmentShape, StimulationMode
+  from fesmj.simulate import Backend, _build_result, _MujocoStepper, _steps_for
+
+  initial.check(plant.params)
+  h = plant.timestep_s
+  n_steps = _steps_for(duration_s, h)
+  cps = control_period_steps
+  n_ctrl = (n_steps - 1) // cps + 1
+  ref = np.empty((n_ctrl, 2))
+  for k in range(n_ctrl):
+    ref[k] = reference((k * cps) * h)
+  p, a = controller.params, controller.allocation
+  law = np.array([p.slope_per_s, controller.period_s, p.max_rate_per_s, p.convergence_gain,
+                  p.exponent, math.exp(-controller.period_s), SIGN_ZERO])
+  alloc = np.array([a.params.xi_q, a.params.xi_h, a.params.u_nom, a.max_current_ma,
+                    a.params.pulse_width_us])
+  stim_arr = np.array([stim.threshold_charge_uc, stim.saturation_charge_uc,
+                       float(stim.recruitment is RecruitmentShape.SMOOTHSTEP),
+                       stim.contraction_rate_per_s, stim.relaxation_rate_per_s,
+                       float(stim.mode is StimulationMode.PULSE_TRAIN), stim.frequency_hz,
+                       stim.pulse_active_s])
+  # Recorded rows (ceil(n_steps / record_every)), the final state, and one spare row that holds
+  # the last finite state when a run stops.
+  rows = np.empty((n_steps // record_every + 3, 14))
+  log = np.empty((n_ctrl, 5))
+  iq, ih = plant.actuator_ids
+  aq, ah = plant.act_adr
+  ints = np.array([plant.qpos_adr, plant.dof_adr, aq, ah, iq, ih, n_steps, cps, record_every],
+                  dtype=np.int64)
+  from fesmj import fastloop_kernel as kernel
+  if backend == "mujoco":
+    from fesmj.compiled import compiled_muscle_callbacks
+    stepper = _MujocoStepper(plant, initial)
+    d, m = stepper.d, plant.model
+    time_view = _time_view(d)
+    start = time.perf_counter()
+    with compiled_muscle_callbacks(plant):
+      status, n_rows, n_at = kernel.hosm_mujoco_loop(
+          _mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
+          d.userdata, time_view, ints, h, ref, law, alloc, stim_arr, rows, log)
+    wall = time.perf_counter() - start
+    result = _build_result(rows[:n_rows], plant, Backend.MUJOCO, wall, stepper.warnings())
+  else:
+    params = plant.params
+    g, q, hm, b = params.geometry, params.quadriceps, params.hamstrings, params.body
+    packed = np.array([g.pulley_radius_m, g.thigh_length_m, g.hamstrings_insertion_m,
+                       q.max_force_n, q.max_stiffness_n_per_m, q.series_stiffness_n_per_m,
+                       q.contractile_length_m, hm.max_force_n, hm.max_stiffness_n_per_m,
+                       hm.series_stiffness_n_per_m, hm.contractile_length_m, b.mass_kg,
+                       params.gravity_m_s2, b.com_m, b.inertia_kgm2, params.joint.damping_nms])
+    method = {"RK4": 0}.get(plant.integrator,
+                            1 if (plant.euler_damping_implicit or plant.integrator != "Euler")
+                            else 2)
+    lo, hi = params.range_rad
+    start = time.perf_counter()
+    status, n_rows, n_at = kernel.hosm_analytic_loop(
+        np.array(initial.as_vector(), dtype=float), ints, h, ref, law, alloc, stim_arr, packed,
+        method, lo, hi, rows, log)
+    wall = time.perf_counter() - start
+    result = _build_result(rows[:n_rows], plant, Backend.ANALYTIC, wall, {})
+  state = (dict(zip(analytic.STATE_NAMES, (float(v) for v in rows[n_rows, 1:7])))
+           if status in (1, 3) else {})
+  if status == 1:
+    raise SimulationDiverged("the simulation diverged", time_s=n_at * h, state=state,
+                             partial=result)
+  if status == 3:
+    angle = state["theta"]
+    lo_deg, hi_deg = (math.degrees(v) for v in plant.params.range_rad)
+    raise JointRangeExceeded(
+        f"knee angle {math.degrees(angle):.4g} deg left the joint range [{lo_deg:g}, "
+        f"{hi_deg:g}] deg; the analytic twin has no joint-limit model, choose a scenario that "
+        "stays inside", time_s=(n_at + 1) * h, state=state, partial=result)
+  if status == 2:
+    raise InputError("command.current_q_ma", "nan", f"a finite current (at t={n_at * h:g} s)")
+  return result, log
