@@ -191,7 +191,15 @@ def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True) -> dic
     walls = {k: statistics.median(v) for k, v in samples.items()}
     report["steps_scenario_wall_s"] = walls
     report["steps_scenario_us_per_step"] = {k: v / 120000 * 1e6 for k, v in walls.items()}
-    report["closed_loop_ratio_to_reference"] = (
-        report["steps_scenario_us_per_step"]["mujoco"] / per_step["reference"]["RK4"])
+    # Closed loop (HOSM + both muscles, compiled) per step with each integrator, against the
+    # reference's open-loop step with the same integrator.
+    closed = {}
+    for integrator in BENCH_INTEGRATORS:
+      closed[integrator] = statistics.median(
+          run_tracking("steps", integrator=integrator, record_every=10).metrics["wall_s"]
+          for _ in range(max(1, min(rounds, 3)))) / 120000 * 1e6
+    report["closed_loop_us_per_step"] = closed
+    report["closed_loop_ratio_to_reference"] = {
+        i: closed[i] / per_step["reference"][i] for i in BENCH_INTEGRATORS}
     report["startup_s"] = _startup_s()
   return report

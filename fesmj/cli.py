@@ -363,9 +363,11 @@ def _bench(args) -> int:
   if "steps_scenario_wall_s" in report:
     w = report["steps_scenario_wall_s"]
     print(f"  12 s step scenario (HOSM, 1e-4 s RK4) end to end, compiled loop: MuJoCo "
-          f"{w['mujoco']:.2f} s ({report['closed_loop_ratio_to_reference']:.2f}x the reference "
-          f"per step), analytic twin {w['analytic']:.3f} s; Python loop: MuJoCo "
+          f"{w['mujoco']:.2f} s, analytic twin {w['analytic']:.3f} s; Python loop: MuJoCo "
           f"{w['mujoco_python_loop']:.2f} s, twin {w['analytic_python_loop']:.2f} s")
+    closed, ratio = report["closed_loop_us_per_step"], report["closed_loop_ratio_to_reference"]
+    print("  closed loop (HOSM + both muscles, compiled) us per step: " + ", ".join(
+        f"{i} {closed[i]:.2f} ({ratio[i]:.2f}x)" for i in BENCH_INTEGRATORS))
     print(f"  start-up (import, model, cached compiled code): {report['startup_s']:.2f} s")
   return 0
 

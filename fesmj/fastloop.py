@@ -129,8 +129,9 @@ def run_hosm(plant, stim, controller, reference, *, backend: str, duration_s: fl
     stepper = _MujocoStepper(plant, initial)
     d, m = stepper.d, plant.model
     time_view = _time_view(d)
+    callbacks = compiled_muscle_callbacks(plant)  # offsets and compiled code, before timing
     start = time.perf_counter()
-    with compiled_muscle_callbacks(plant):
+    with callbacks:
       status, n_rows, n_at = kernel.hosm_mujoco_loop(
           _mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
           d.userdata, time_view, ints, h, ref, law, alloc, stim_arr, rows, log)

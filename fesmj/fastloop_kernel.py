@@ -17,7 +17,9 @@ from numba.extending import intrinsic
 from controllers import base as _base
 from fesmj import muscle as _muscle
 
-_jit = numba.njit(cache=True)
+_jit = numba.njit(cache=True, error_model="numpy")
+#: small helpers inlined into the loops at numba's IR level (no call overhead per step).
+_inline = numba.njit(cache=True, inline="always", error_model="numpy")
 sign = _jit(_base.sign)
 sliding_variable = _jit(_base.sliding_variable)
 allocate = _jit(_base.allocate)
@@ -38,7 +40,7 @@ def prescribed_convergence_step(u, y1, y2, period_s, max_rate, gain, exponent, d
   return u - period_s * max_rate * sign(y2 - convergence_curve(y1, gain, exponent))
 
 
-@_jit
+@_inline
 def control_sample(u, last, first, angle, velocity, ra, rv, law, alloc):
   """One controller sample (ClosedLoop + PrescribedConvergence + CoContraction): returns
   (u, s, I_q, I_h)."""
@@ -49,7 +51,7 @@ def control_sample(u, last, first, angle, velocity, ra, rv, law, alloc):
   return u, y1, cur_q, cur_h
 
 
-@_jit
+@_inline
 def stimulator_inputs(cur_q, cur_h, t, pw, stim):
   """fesmj.muscle.muscle_inputs: (u_q, alpha_q, u_h, alpha_h)."""
   smooth, pulse = stim[2] > 0.5, stim[5] > 0.5
@@ -59,7 +61,7 @@ def stimulator_inputs(cur_q, cur_h, t, pw, stim):
           recruited_fraction(cur_h, pw, stim[0], stim[1], smooth))
 
 
-@_jit
+@_inline
 def write_row(row, t, x, inputs, cur_q, cur_h, pw):
   row[0] = t
   for i in range(6):
@@ -68,7 +70,7 @@ def write_row(row, t, x, inputs, cur_q, cur_h, pw):
   row[11], row[12], row[13] = cur_q, cur_h, pw
 
 
-@_jit
+@_inline
 def before_step(n, h, cps, rec_every, x, u, last, cur_q, cur_h, ref, law, alloc, stim, rows, r,
                 log):
   """The loop's work before the physics step n: a controller sample every cps steps (logged),

@@ -53,3 +53,17 @@ def test_bench_cli_json_and_bad_input(capsys):
     assert key in report
   assert main(["bench", "--steps", "0"]) == 2
   assert "--steps=0 is not allowed" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_bench_scenario_part_reports_the_closed_loop():
+  report = run_bench(steps=300, rounds=1, scenario=True)
+  walls = report["steps_scenario_wall_s"]
+  assert set(walls) == {"mujoco", "analytic", "mujoco_python_loop", "analytic_python_loop"}
+  assert all(v > 0 for v in walls.values())
+  assert set(report["closed_loop_us_per_step"]) == set(BENCH_INTEGRATORS)
+  ratios = report["closed_loop_ratio_to_reference"]
+  for i in BENCH_INTEGRATORS:
+    assert ratios[i] == pytest.approx(report["closed_loop_us_per_step"][i]
+                                      / report["reference_us_per_step"][i])
+  assert report["startup_s"] > 0
