@@ -34,7 +34,6 @@ import math
 
 from controllers.base import Controller, sign, sliding_variable
 from controllers.differentiators import FiniteDifference, LevantDifferentiator
-from fesmj.errors import InputError
 from fesmj.params import documented, enum_quantity, quantity, validate_fields
 
 __all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve",
@@ -99,10 +98,8 @@ class PrescribedConvergence(Controller):
     p = self.params
     if p.differentiator is Differentiator.LEVANT:
       self._diff = LevantDifferentiator(p.lipschitz_per_s3, self.period_s)
-    elif p.differentiator is Differentiator.FINITE_DIFFERENCE:
+    else:
       self._diff = FiniteDifference(self.period_s)
-    else:  # pragma: no cover - the enum has two members
-      raise InputError("ctrl.differentiator", p.differentiator, "finite_difference or levant")
     self._u = 0.0
     self._decay = math.exp(-self.period_s)
 

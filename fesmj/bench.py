@@ -34,7 +34,7 @@ import mujoco
 import numpy as np
 
 from fesmj import analytic
-from fesmj.model import INTEGRATORS, load_plant, model_path
+from fesmj.model import load_plant, model_path
 
 __all__ = ["reference_model", "run_bench", "BENCH_INTEGRATORS"]
 
@@ -60,6 +60,9 @@ def reference_model(integrator: str = "RK4") -> mujoco.MjModel:
   for k, actuator in enumerate(spec.actuators):
     tendon = m_plant.actuator_trnid[k, 0]
     force = float(m_plant.actuator_dynprm[k, 0])
+    # MuJoCo's default <muscle> parameters (MJCF reference, actuator/muscle): activation and
+    # deactivation time constants 10/40 ms, operating range 0.75-1.05 L0, lmin 0.5, lmax 1.6,
+    # vmax 1.5 L0/s, fpmax 1.3, fvmax 1.2; force = fesmj's F0 so the two muscles are as strong.
     actuator.set_to_muscle(timeconst=[0.01, 0.04], tausmooth=0.0, range=[0.75, 1.05],
                            force=force, scale=200.0, lmin=0.5, lmax=1.6, vmax=1.5, fpmax=1.3,
                            fvmax=1.2)
@@ -150,7 +153,6 @@ def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True) -> dic
   per_step = {name: {} for name in names}
   ratios = {name: {} for name in names if name != "reference"}
   for integrator in BENCH_INTEGRATORS:
-    assert integrator in INTEGRATORS
     variants = _variants(integrator, steps)
     for fn in variants.values():  # warm up: first calls, caches, compilation
       fn()

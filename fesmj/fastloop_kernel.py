@@ -6,6 +6,7 @@ Every law here is the Python path's own function, compiled: the loop below is
 """
 
 import math
+import types as _pytypes
 
 import numpy as np
 
@@ -15,29 +16,32 @@ from numba import types
 from numba.extending import intrinsic
 
 from controllers import base as _base
+from controllers import hosm as _hosm
 from fesmj import muscle as _muscle
 
 _jit = numba.njit(cache=True, error_model="numpy")
 #: small helpers inlined into the loops at numba's IR level (no call overhead per step).
 _inline = numba.njit(cache=True, inline="always", error_model="numpy")
-sign = _jit(_base.sign)
-sliding_variable = _jit(_base.sliding_variable)
-allocate = _jit(_base.allocate)
-recruited_fraction = _jit(_muscle.recruited_fraction)
-chemical_rate = _jit(_muscle.chemical_rate)
 
 
-@_jit
-def convergence_curve(y1, gain, exponent):
-  return -gain * abs(y1) ** exponent * sign(y1)
+def _compiled(function, **callees):
+  """``function`` compiled, with the functions it calls by name replaced by their compiled
+  versions (numba calls only compiled code): the same source, no copy of it."""
+  if callees:
+    function = _pytypes.FunctionType(function.__code__, {**function.__globals__, **callees},
+                                     function.__name__, function.__defaults__,
+                                     function.__closure__)
+  return _jit(function)
 
 
-@_jit
-def prescribed_convergence_step(u, y1, y2, period_s, max_rate, gain, exponent, decay):
-  # controllers.hosm.prescribed_convergence_step, with the compiled convergence_curve.
-  if abs(u) > 1.0:
-    return u * decay
-  return u - period_s * max_rate * sign(y2 - convergence_curve(y1, gain, exponent))
+sign = _compiled(_base.sign)
+sliding_variable = _compiled(_base.sliding_variable)
+allocate = _compiled(_base.allocate)
+recruited_fraction = _compiled(_muscle.recruited_fraction)
+chemical_rate = _compiled(_muscle.chemical_rate)
+convergence_curve = _compiled(_hosm.convergence_curve, sign=sign)
+prescribed_convergence_step = _compiled(_hosm.prescribed_convergence_step, sign=sign,
+                                        convergence_curve=convergence_curve)
 
 
 @_inline
@@ -140,13 +144,8 @@ def hosm_mujoco_loop(step_address, m_address, d_address, qpos, qvel, act, ctrl, 
   write_row(rows[r], n_steps * h, x, inputs, cur_q, cur_h, alloc[4])
   return 0, r + 1, n_steps
 
-contractile_rates = _jit(_muscle.contractile_rates)
-
-
-@_jit
-def tendon_force(force):
-  # fesmj.muscle.tendon_force
-  return force if force > 0.0 else 0.0
+contractile_rates = _compiled(_muscle.contractile_rates)
+tendon_force = _compiled(_muscle.tendon_force)
 
 
 @_jit

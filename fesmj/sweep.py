@@ -153,12 +153,10 @@ def run_one(cfg: SweepConfig, index: int) -> dict[str, Any]:
     from fesmj.tracking import run_tracking
     overrides = dict(cfg.overrides)
     overrides.update({k: repr(v) for k, v in values.items()})
-    torque = None
-    if cfg.disturbance_nm > 0:
-      torque = disturbance
     m = run_tracking(cfg.scenario, controller=cfg.controller, backend=cfg.backend,
                      preset=cfg.preset, overrides=overrides, duration_s=cfg.duration_s,
-                     record_every=10, disturbance=torque).metrics
+                     record_every=10,
+                     disturbance=disturbance if cfg.disturbance_nm > 0 else None).metrics
     settle = m["settle_time_s"]
     worst_settle = (math.inf if any(t is None for t in settle) else max(settle)) if settle \
         else math.nan
