@@ -19,6 +19,12 @@ Variants, each stepping the same knee geometry from rest under a constant stimul
   RehaStim 2 at 30 Hz, the goniometer, EMD: the patient-like loop's stages every step, the
   controller once per pulse), timed between the same references.
 
+With ``env=True`` (``fesmj bench``'s default when Gymnasium is installed) the report's ``env``
+entry holds the environments' rows (:mod:`fesmj.envs.bench`): env steps per second of
+``fesmj/KneeFES-v0`` and of its vector env on 1 and 2 threads, each env step's time over the
+same number of plain physics steps, and MyoSuite's anchor env in the same rounds when MyoSuite
+is installed.
+
 MuJoCo variants run ``mj_step(m, d, nstep=N)`` (the loop in C: what is measured is MuJoCo plus
 the callback); the twin runs a Python loop of N steps.
 
@@ -36,7 +42,8 @@ and with the Python loop, two ways: the loop alone (``SimResult.wall_s``) and th
 samples, the loop and the metrics). The start-up (import, model compilation, loading the cached
 compiled code) is measured once, in a fresh process.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.plant.callbacks`,
+May use: :mod:`fesmj.envs.bench`, :mod:`fesmj.errors`, :mod:`fesmj.layouts`,
+:mod:`fesmj.plant.callbacks`,
 :mod:`fesmj.plant.compiled`, :mod:`fesmj.plant.model`, :mod:`fesmj.scenarios.tracking`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.tracking`, :mod:`fesmj.twin`, :mod:`fesmj.loop.records`,
 mujoco, numpy.
@@ -260,7 +267,18 @@ def interleaved_rounds(groups: dict[str, tuple[Measurement | None, dict[str, Mea
 VARIANTS = ("python", "compiled", "analytic")
 
 
-def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True) -> dict[str, Any]:
+def _env_rows(rounds: int) -> dict[str, Any]:
+  """The environments' rows (module docstring), or why there are none."""
+  try:
+    import gymnasium  # noqa: F401
+  except ImportError:
+    return dict(missing="Gymnasium is not installed: pip install 'fesmj[rl]'")
+  from fesmj.envs.bench import run_env_bench
+  return run_env_bench(rounds=rounds)
+
+
+def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True,
+              env: bool = True) -> dict[str, Any]:
   """Measures every variant for every integrator, interleaved (module docstring); returns the
   report (the README lists its keys)."""
   from fesmj.errors import InputError
@@ -343,4 +361,6 @@ def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True) -> dic
     report["closed_loop_whole_run_s"] = {i: statistics.median(closed_loops[i].whole_run_s)
                                          for i in BENCH_INTEGRATORS}
     report["startup_s"] = _startup_s()
+  if env:
+    report["env"] = _env_rows(rounds)
   return report

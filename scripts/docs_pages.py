@@ -40,7 +40,7 @@ SCRIPTS = ROOT / "scripts"
 #: The pages that may hold generated blocks.
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
-         "docs/physiology.md", "docs/fatigue.md")
+         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -55,6 +55,8 @@ DATA_FILES = {
     "scripts/reproduce_paper.py": "docs/figures/results.json",
     "scripts/robustness.py": "docs/figures/robustness/robustness.json",
     "scripts/fatigue_study.py": "docs/data/fatigue_study.json",
+    "scripts/env_docs.py": "docs/data/envs.json",
+    "scripts/ppo_knee.py": "docs/data/ppo_knee.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"
@@ -126,6 +128,82 @@ def _baselines_meeting_bar(data):
   """The lowest fraction of knees meeting the step bar over the baselines' rows (not HOSM)."""
   rows = [s for key, s in data.items() if not key.startswith("hosm")]
   return f"{100 * min(s['fraction_meeting_bar'] for s in rows):.0f} %"
+
+
+ENV_ROWS = (("single", "`fesmj/KneeFES-v0`, defaults"),
+            ("vector_1_thread", "vector env, 8 knees, 1 thread"),
+            ("vector_2_threads", "vector env, 8 knees, 2 threads"),
+            ("myosuite", "MyoSuite `myoElbowPose1D6MRandom-v0` (the anchor)"))
+
+
+@renderer("scripts/env_docs.py", "speed_table")
+def _env_speed_table(data):
+  rows = data["results"]["bench"]["rows"]
+  lines = ["| env | env steps per s (median, best) | physics steps per env step | env step "
+           "over its plain physics steps (median, min) |", "|---|---|---|---|"]
+  for key, label in ENV_ROWS:
+    if key not in rows:
+      continue
+    r = rows[key]
+    physics = (r["physics_steps_per_env_step"] if "physics_steps_per_env_step" in r
+               else r["frame_skip"])
+    step = r["timestep_s"]
+    lines.append(f"| {label} | {r['env_steps_per_s']:,.0f}, {r['env_steps_per_s_best']:,.0f} | "
+                 f"{physics:g} × {step * 1e3:g} ms | {r['ratio_to_plain']:.2f}×, "
+                 f"{r['ratio_to_plain_min']:.2f}× |")
+  return "\n".join(lines)
+
+
+@renderer("scripts/env_docs.py", "accuracy_table")
+def _env_accuracy_table(data):
+  acc = data["results"]["accuracy"]
+  lines = ["| options | closed loop: RMS error at 1 ms, deg | at 1e-4 s, deg | open-loop replay: "
+           "largest angle difference, deg (over its first s) |", "|---|---|---|---|"]
+  for key, label in (("default", "defaults (paper knee, ideal loop)"),
+                     ("clinical", "`profile=\"clinical\"`")):
+    a = acc[key]
+    lines.append(f"| {label} | {a['rms_error_deg']:.3f} | {a['reference_rms_error_deg']:.3f} | "
+                 f"{a['replay_max_angle_difference_deg']:.2g} ({a['replay_s']:.1f}) |")
+  return "\n".join(lines)
+
+
+@renderer("scripts/env_docs.py", "versions", table=False)
+def _env_versions(data):
+  v = data["results"]["environment"]["versions"]
+  return f"MuJoCo {v['mujoco']}, Gymnasium {v['gymnasium']} and MyoSuite {v['myosuite']}"
+
+
+@renderer("scripts/env_docs.py", "compatibility", table=False)
+def _env_compatibility(data):
+  """What pip check said in the measured environment, and whether fesmj run gave the same
+  metrics there as under the reference interpreter (its MuJoCo named)."""
+  r = data["results"]
+  check = "passed" if r["environment"]["pip_check_ok"] else "failed"
+  same = r.get("same_run")
+  if same is None:
+    return f"`pip check` {check}"
+  verdict = "the same metrics" if same["equal"] else "different metrics"
+  return (f"`pip check` {check}, and `fesmj run steps --duration-s 2` gave {verdict} on "
+          f"MuJoCo {same['here']['mujoco']} as on MuJoCo {same['reference']['mujoco']}")
+
+
+@renderer("scripts/ppo_knee.py", "table")
+def _ppo_table(data):
+  res = data["results"]
+  lines = ["| controller | RMS error, deg | max error, deg | steps settled | charge, mC "
+           "(quadriceps, hamstrings) |", "|---|---|---|---|---|"]
+
+  def row(label, m):
+    if "failed" in m:
+      return f"| {label} | failed: {m['failed']} | | | |"
+    settled = sum(s is not None for s in m["settle_time_s"])
+    return (f"| {label} | {m['rms_error_deg']:.2f} | {m['max_abs_error_deg']:.1f} | "
+            f"{settled} of {len(m['settle_time_s'])} | {m['charge_mc']['quadriceps']:.2f}, "
+            f"{m['charge_mc']['hamstrings']:.2f} |")
+  lines.append(row("PPO policy (trained here)", res["ppo"]))
+  for name, m in res["controllers"].items():
+    lines.append(row(f"`{name}`", m))
+  return "\n".join(lines)
 
 
 BENCH_ROWS = (("reference: MuJoCo's built-in muscle", "reference"),

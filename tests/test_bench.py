@@ -119,6 +119,10 @@ def fake_bench(monkeypatch):
   monkeypatch.setattr(bench, "_variants", variants)
   monkeypatch.setattr(bench, "_scenario_run", scenario_run)
   monkeypatch.setattr(bench, "_startup_s", lambda: 0.625)
+  monkeypatch.setattr(bench, "_env_rows", lambda rounds: dict(
+      rows={"single": dict(env_steps_per_s=5000.0 + rounds, env_steps_per_s_best=5100.0,
+                           ratio_to_plain=1.125, ratio_to_plain_min=1.0625)},
+      anchor_missing="not installed"))
   monkeypatch.setattr(bench, "_scenario_steps", lambda: 120000)
   return machine
 
@@ -173,13 +177,17 @@ def test_bench_cli_prints_the_interleaved_report(fake_bench, capsys):
   assert main(["bench", "--steps", "100", "--rounds", "2"]) == 0
   out = capsys.readouterr().out
   assert "closed_loop" in out and "whole run_tracking call" in out and "spread" in out
+  assert "KneeFES-v0" in out and "5002" in out and "1.12x" in out  # the env rows, as given
   assert main(["bench", "--json", "--steps", "100", "--rounds", "2"]) == 0
   report = json.loads(capsys.readouterr().out)
   assert report["rounds"] == 2 and len(report["ratio_per_round"]["compiled"]["RK4"]) == 2
+  assert report["env"]["rows"]["single"]["env_steps_per_s"] == 5002.0
+  assert main(["bench", "--json", "--steps", "100", "--rounds", "2", "--no-env"]) == 0
+  assert "env" not in json.loads(capsys.readouterr().out)
 
 
 def test_bench_report_has_every_path_and_integrator():
-  report = run_bench(steps=300, rounds=2, scenario=False)
+  report = run_bench(steps=300, rounds=2, scenario=False, env=False)
   for key in KEYS:
     assert set(report[key]) == set(BENCH_INTEGRATORS)
     assert all(v > 0 and math.isfinite(v) for v in report[key].values())

@@ -28,7 +28,7 @@ import docs_pages  # noqa: E402  (scripts/ is not a package)
 REFERENCE = re.compile(
     r"(Figs?\.|eqs?\.|eq\.|§|section|Table A\.|issue|items?) ?\d+(\.\d+)?([–-]\d+)?(, \d+)*"
     r"|\b(19|20)\d\d(/\d{4})?\b"
-    r"|Python ≥ \d+\.\d+|4\.0\.[1x]|CC BY 4\.0|Apache License 2\.0|H\.264")
+    r"|Python ≥ \d+\.\d+|4\.[01]\.[01x]|CC BY 4\.0|Apache License 2\.0|H\.264")
 
 #: Numbers that are inputs or bars by their form: exit statuses; a bound after a relational
 #: sign (limits, bars, the sign conventions u > 0); a parameter symbol's value (gains,
@@ -202,6 +202,15 @@ NOT_RESULTS = {
         "the 120 000 reference samples",
         "sweep of the 12 s step scenario",
         "alternating 1 and 2 workers",                 # what bench_sweep.py compares
+    ],
+    "docs/envs.md": [
+        "the paper's 12 s",                            # the steps scenario's length (the task)
+        "tracks the 12 s steps",
+        "on the full 12 s steps",
+        "samples every 20 ms",                         # the controllers' period (an input)
+        "At a 50 Hz command rate",                     # the same, as a rate
+        "on this 2-core machine",                      # the machine
+        "MuJoCo's 4.0 and 4.1 series",                 # versions
     ],
     "docs/fatigue.md": [
         "the physio knee answers 31 ms late",          # the physio preset's EMD (a parameter)

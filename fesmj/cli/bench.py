@@ -30,11 +30,14 @@ def add_parser(sub) -> None:
                           "median, minimum and spread reported (default 5)")
   bench.add_argument("--no-scenario", action="store_true",
                      help="skip the closed loop, the 12 s step scenario and the start-up time")
+  bench.add_argument("--no-env", action="store_true",
+                     help="skip the Gymnasium environments' rows (env steps per second)")
 
 
 def run(args) -> int:
   from fesmj.bench import BENCH_INTEGRATORS, run_bench
-  report = run_bench(steps=args.steps, rounds=args.rounds, scenario=not args.no_scenario)
+  report = run_bench(steps=args.steps, rounds=args.rounds, scenario=not args.no_scenario,
+                     env=not args.no_env)
   if args.json:
     print(json.dumps(report), flush=True)
     return 0
@@ -69,4 +72,19 @@ def run(args) -> int:
           f"{both('analytic')};\n    Python loop: MuJoCo {both('mujoco_python_loop')}, twin "
           f"{both('analytic_python_loop')}")
     print(f"  start-up (import, model, cached compiled code): {report['startup_s']:.2f} s")
+  if "env" in report:
+    _print_env(report["env"])
   return 0
+
+
+def _print_env(env: dict) -> None:
+  if "missing" in env:
+    print(f"  environments: not measured ({env['missing']})")
+    return
+  print("  environments (fesmj/KneeFES-v0): env steps per second (median, best), and an env "
+        "step's time\n    over the same physics steps in plain mj_step (median, minimum):")
+  for name, row in env["rows"].items():
+    print(f"    {name:18s} {row['env_steps_per_s']:9.0f} {row['env_steps_per_s_best']:9.0f}"
+          f"   {row['ratio_to_plain']:5.2f}x {row['ratio_to_plain_min']:5.2f}x")
+  if env.get("anchor_missing"):
+    print(f"    (MyoSuite's anchor not measured: {env['anchor_missing']})")

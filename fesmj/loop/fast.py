@@ -46,7 +46,7 @@ __all__ = ["CompiledSample", "compiled_sample", "supports", "run_compiled"]
 _STEP_ADDRESS: int | None = None
 
 
-def _mj_step_address() -> int:
+def mj_step_address() -> int:
   global _STEP_ADDRESS
   if _STEP_ADDRESS is None:
     folder = os.path.dirname(mujoco.__file__)
@@ -100,7 +100,7 @@ def supports(controller, backend: str, external_torque) -> bool:
           and compiled_sample(controller) is not None)
 
 
-def _time_view(data: mujoco.MjData) -> np.ndarray:
+def time_view(data: mujoco.MjData) -> np.ndarray:
   """A (1,) float64 view of ``data.time`` (offset found by a distinctive value, verified)."""
   from fesmj.plant.compiled import find_words
   saved = data.time
@@ -165,7 +165,7 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
     from fesmj.plant.params import PassiveMoment
     stepper = MujocoStepper(plant, initial)
     d, m = stepper.d, plant.model
-    time_view = _time_view(d)
+    clock = time_view(d)
     callbacks = compiled_muscle_callbacks(plant)  # offsets and compiled code, before timing
     passive = (compiled_passive_callbacks(plant)
                if plant.params.joint.passive_moment is not PassiveMoment.NONE
@@ -174,8 +174,8 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
     loop = _cached(mujoco_loop)
     with callbacks, passive:
       status, n_rows, n_at = loop(
-          _mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
-          d.userdata, time_view, ints, h, ref, law, alloc, pw, *stages, rows, log)
+          mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
+          d.userdata, clock, ints, h, ref, law, alloc, pw, *stages, rows, log)
     wall = time.perf_counter() - start
     result = build_result(rows[:n_rows], plant, Backend.MUJOCO, wall, stepper.warnings(),
                           clipped_commands=pipe.clipped_commands, pulses=pipe.pulses)

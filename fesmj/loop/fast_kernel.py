@@ -110,7 +110,7 @@ def _before_step(n, h, cps, rec_every, x, k, u, last, cur_q, cur_h, ref, law, al
 
 
 @intrinsic
-def _call_step(typingctx, function, model, data):
+def call_step(typingctx, function, model, data):
   """Calls the C function ``void f(const mjModel*, mjData*)`` at address ``function``."""
   sig = types.void(types.int64, types.int64, types.int64)
 
@@ -147,7 +147,7 @@ def _mujoco_loop(step_address, m_address, d_address, qpos, qvel, act, ctrl, user
     if not ok:
       return STATUS_BAD_COMMAND, r, n
     userdata[iq], ctrl[iq], userdata[ih], ctrl[ih] = out[0], out[1], out[2], out[3]
-    _call_step(step_address, m_address, d_address)
+    call_step(step_address, m_address, d_address)
     nxt[0], nxt[1] = act[aq + ACT_STIFFNESS], act[ah + ACT_STIFFNESS]
     nxt[2], nxt[3] = act[aq + ACT_FORCE], act[ah + ACT_FORCE]
     nxt[4], nxt[5] = qpos[qadr], qvel[dadr]

@@ -46,7 +46,7 @@ from pathlib import Path
 
 import mujoco
 
-from fesmj.plant.callback_state import ActDynBlock, PassiveBlock, installed_callbacks
+from fesmj.plant.callback_state import ActDynBlock, PassiveBlock
 from fesmj.plant.model import JOINT_NAME, PASSIVE_NUMERIC, Plant, check_muscle_actuators
 
 __all__ = ["available", "struct_offsets", "find_words", "compiled_muscle_callbacks",
@@ -283,7 +283,7 @@ class compiled_muscle_callbacks(ActDynBlock):  # noqa: N801 - used like a functi
     self._cfunc = _callback_for(struct_offsets(m))  # kept alive while installed
 
   def _check_entry(self) -> None:
-    if installed_callbacks().get("mjcb_act_dyn") is not None:
+    if mujoco.get_mjcb_act_dyn() is not None:  # only this slot (cheap: the envs enter per step)
       raise RuntimeError("another mjcb_act_dyn is installed; nest with muscle_callbacks")
 
   def _installed(self):
@@ -302,7 +302,7 @@ class compiled_passive_callbacks(PassiveBlock):  # noqa: N801 - used like a func
                                         m.numeric(PASSIVE_NUMERIC).id)  # kept alive
 
   def _check_entry(self) -> None:
-    if installed_callbacks().get("mjcb_passive") is not None:
+    if mujoco.get_mjcb_passive() is not None:
       raise RuntimeError("another mjcb_passive is installed; nest with passive_callbacks")
 
   def _installed(self):

@@ -19,7 +19,7 @@ import numpy as np
 from fesmj.errors import InputError
 
 __all__ = ["PARAMETERS", "SweepConfig", "nominal_values", "check_nominal_run",
-           "sample_parameters"]
+           "sample_parameters", "perturbed_values"]
 
 
 #: The dotted parameters a sweep perturbs (:mod:`fesmj.sweep`).
@@ -108,6 +108,18 @@ def sample_parameters(cfg: SweepConfig, index: int,
   seq = np.random.SeedSequence(cfg.seed).spawn(index + 1)[index]
   rng = np.random.default_rng(seq)
   factors = rng.uniform(-cfg.uncertainty, cfg.uncertainty, size=len(PARAMETERS)) + 1.0
+  values, notes = perturbed_values(nominal, factors)
+  onset, sign = rng.uniform(0.0, 1.0), rng.choice([-1.0, 1.0])
+  disturbance = {"onset_frac": float(onset), "torque_nm": float(sign * cfg.disturbance_nm)}
+  return values, disturbance, "; ".join(notes)
+
+
+def perturbed_values(nominal: dict[str, float],
+                     factors: np.ndarray) -> tuple[dict[str, float], list[str]]:
+  """(values, notes): each of :data:`PARAMETERS` at its nominal value times its factor, kept
+  physical: the inertia about the knee at least 1.01 m c^2 (parallel axes), the recruitment
+  threshold below saturation. Shared by the sweep and the environments' domain randomisation
+  (:mod:`fesmj.envs`)."""
   values = {name: float(nominal[name] * f) for name, f in zip(PARAMETERS, factors)}
   notes = []
   need = values["body.mass_kg"] * nominal["_com_m"] ** 2
@@ -117,6 +129,4 @@ def sample_parameters(cfg: SweepConfig, index: int,
   if values["stim.threshold_charge_uc"] >= nominal["_saturation_charge_uc"]:
     values["stim.threshold_charge_uc"] = 0.99 * nominal["_saturation_charge_uc"]
     notes.append("threshold capped below saturation")
-  onset, sign = rng.uniform(0.0, 1.0), rng.choice([-1.0, 1.0])
-  disturbance = {"onset_frac": float(onset), "torque_nm": float(sign * cfg.disturbance_nm)}
-  return values, disturbance, "; ".join(notes)
+  return values, notes

@@ -1,0 +1,136 @@
+"""The options of ``fesmj/KneeFES-v0`` (:class:`EnvOptions`) and the env's fixed choices: the
+default physics step and control period, the MuJoCo state recorded and the inputs set per step.
+
+May use: :mod:`fesmj.errors`, mujoco.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import mujoco
+
+from fesmj.errors import InputError
+
+__all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECORD_SPEC",
+           "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S"]
+
+#: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env steps
+#: faster than MyoSuite's (docs/envs.md gives the speed and the tracking error this step costs
+#: against the MJCF's 1e-4 s, written by scripts/env_docs.py).
+DEFAULT_TIMESTEP_S = 1e-3
+#: One env step with the ideal stimulator (s) [choice]: 20 ms, a 50 Hz stimulation rate within
+#: the 20-50 Hz of FES practice (REALISM.md section 1) and MyoSuite's env step (10 x 2 ms).
+#: With a device, one env step is one of its pulses (its period).
+DEFAULT_CONTROL_PERIOD_S = 0.02
+#: MuJoCo state recorded after every physics step, and the inputs set before each.
+RECORD_SPEC = int(mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS
+                  | mujoco.mjtState.mjSTATE_QVEL | mujoco.mjtState.mjSTATE_ACT)
+CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_USERDATA)
+#: Bound of the velocity entries of the observation (rad/s) [choice]: 30 rad/s, above the
+#: knee's fastest swing in gait (about 7 rad/s, Winter) and the MJCF's range over a pulse.
+VELOCITY_BOUND_RAD_S = 30.0
+
+
+def _positive(field: str, value: Any, integer: bool = False, zero: bool = False) -> None:
+  ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+        and math.isfinite(value) and (value >= 0 if zero else value > 0)
+        and (not integer or float(value).is_integer()))
+  if not ok:
+    kind = "a whole number" if integer else "a finite number"
+    raise InputError(field, value, f"{kind} {'>= 0' if zero else '> 0'}")
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvOptions:
+  """The options of ``gymnasium.make("fesmj/KneeFES-v0", **options)``.
+
+  Attributes:
+    scenario: a tracking scenario (``steps``, ``onoff``, ``gait``) whose reference the knee
+      tracks and whose duration is the time limit (truncation); or None with ``reference_csv``.
+    reference_csv: a CSV ``time_s,angle_deg`` to track instead (``fesmj run --reference``).
+    profile, preset, device, sensor: as ``fesmj run --profile/--preset/--stimulator/--sensor``
+      (None: the profile's or fesmj's defaults; ``paper`` preset, ideal loop).
+    fatigue: True turns Riener's fatigue on in both muscles, False off, None as the preset.
+    randomize: domain randomisation: each reset draws every parameter of the sweep
+      (:data:`fesmj.sweep.config.PARAMETERS`) uniformly within +-``randomize`` of its value, as
+      ``fesmj sweep --uncertainty`` does, from the env's seeded generator; 0 keeps the plant.
+    timestep_s, integrator: the physics step (s) and MuJoCo integrator (None: the MJCF's RK4).
+    control_period_s: one env step (s); None: one pulse with a device, else
+      :data:`DEFAULT_CONTROL_PERIOD_S`. A whole number of physics steps.
+    preview: how many future reference samples (at the next control instants) are observed.
+    pulse_width_action: a third action entry sets the pulse width (a device's range; the
+      ideal stimulator's is 0 to its ``stim.pulse_width_us``).
+    observe_state: also observe fatigue, forces and the true knee state (hidden by default).
+    error_scale_deg, charge_weight: the reward's sigma (deg) and w (module docstring).
+    overrides: more ``--set KEY=VALUE`` pairs (a plant field, ``stim.*``, ``sensor.*``).
+  """
+
+  scenario: str | None = "steps"
+  reference_csv: str | None = None
+  profile: str | None = None
+  preset: str | None = None
+  device: str | None = None
+  sensor: str | None = None
+  fatigue: bool | None = None
+  randomize: float = 0.0
+  timestep_s: float = DEFAULT_TIMESTEP_S
+  integrator: str | None = None
+  control_period_s: float | None = None
+  preview: int = 5
+  pulse_width_action: bool = False
+  observe_state: bool = False
+  error_scale_deg: float = 10.0
+  charge_weight: float = 0.1
+  overrides: tuple[tuple[str, str], ...] = ()
+
+  def __post_init__(self):
+    for name in ("fatigue",):
+      value = getattr(self, name)
+      if value is not None and not isinstance(value, bool):
+        raise InputError(name, value, "True, False or None (the preset's)")
+    for name in ("pulse_width_action", "observe_state"):
+      if not isinstance(getattr(self, name), bool):
+        raise InputError(name, getattr(self, name), "True or False")
+    r = self.randomize
+    if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
+            and 0.0 <= r < 1.0):
+      raise InputError("randomize", r, "a fraction 0 <= FRACTION < 1")
+    _positive("timestep_s", self.timestep_s)
+    if self.control_period_s is not None:
+      _positive("control_period_s", self.control_period_s)
+    _positive("preview", self.preview, integer=True, zero=True)
+    _positive("error_scale_deg", self.error_scale_deg)
+    w = self.charge_weight
+    if not (isinstance(w, (int, float)) and not isinstance(w, bool) and 0.0 <= w <= 1.0):
+      raise InputError("charge_weight", w, "a weight 0 <= w <= 1 (the reward stays in [0, 1])")
+    pairs = self.overrides
+    if isinstance(pairs, dict):
+      object.__setattr__(self, "overrides", tuple((str(k), str(v)) for k, v in pairs.items()))
+    elif not (isinstance(pairs, tuple) and all(isinstance(p, tuple) and len(p) == 2
+                                                for p in pairs)):
+      raise InputError("overrides", pairs, "a dict or tuple of (KEY, VALUE) pairs (--set)")
+
+  @classmethod
+  def from_kwargs(cls, kwargs: dict[str, Any]) -> "EnvOptions":
+    """The options of ``gymnasium.make``'s keyword arguments; an unknown one is an error naming
+    the known ones."""
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in kwargs:
+      if key not in names:
+        raise InputError(key, kwargs[key], f"an option of fesmj/KneeFES-v0: {', '.join(names)}")
+    return cls(**kwargs)
+
+  def run_overrides(self) -> dict[str, str]:
+    """The dotted ``--set`` pairs these options stand for."""
+    out = dict(self.overrides)
+    if self.device is not None:
+      out["stim.device"] = str(self.device)
+    if self.sensor is not None:
+      out["sensor.kind"] = str(self.sensor)
+    if self.fatigue is not None:
+      for muscle in ("quadriceps", "hamstrings"):
+        out[f"{muscle}.fatigue.model"] = "riener" if self.fatigue else "none"
+    return out

@@ -1,0 +1,155 @@
+"""The plant, stimulator, sensor and reference an environment's options build
+(:class:`KneeTask`), once per env; domain randomisation draws a perturbed plant per episode.
+
+May use: :mod:`fesmj.config`, :mod:`fesmj.envs.episode`, :mod:`fesmj.envs.options`,
+:mod:`fesmj.errors`, :mod:`fesmj.loop`, :mod:`fesmj.scenarios`, :mod:`fesmj.sweep`, mujoco,
+numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+
+from fesmj.envs.options import (CONTROL_SPEC, DEFAULT_CONTROL_PERIOD_S, RECORD_SPEC,
+                                VELOCITY_BOUND_RAD_S, EnvOptions)
+
+if TYPE_CHECKING:
+  from fesmj.envs.episode import Episode
+
+__all__ = ["KneeTask"]
+
+
+class KneeTask:
+  """The plant, stimulator, sensor and reference of :class:`EnvOptions`, built once (each reset
+  with ``randomize`` builds a perturbed copy of the plant: :meth:`randomized`)."""
+
+  def __init__(self, options: EnvOptions):
+    from fesmj.config import RunConfig, SolverOptions
+    from fesmj.loop.records import period_to_steps, steps_for
+    from fesmj.scenarios.tracking import get_scenario
+    self.options = options
+    self.config = RunConfig.parse(
+        options.run_overrides(), preset=options.preset, profile=options.profile,
+        scenario=options.scenario, reference_csv=options.reference_csv,
+        solver=SolverOptions(timestep_s=options.timestep_s, integrator=options.integrator))
+    self.plant = self.config.load_plant()
+    self.stim = self.config.stimulation
+    self.h = self.plant.timestep_s
+    lo, hi = self.plant.params.range_rad
+    self.range_rad = (lo, hi)
+    self.scenario = get_scenario(self.config.scenario.name, dict(self.config.scenario.overrides),
+                                 reference_csv=self.config.scenario.reference_csv,
+                                 angle_range_deg=(math.degrees(lo), math.degrees(hi)))
+    self.n_total = steps_for(self.scenario.duration_s, self.h, "scenario duration_s")
+    device = self.stim.profile is not None
+    if options.control_period_s is None:
+      self.control_period_steps = (None if device else
+                                   period_to_steps(DEFAULT_CONTROL_PERIOD_S, self.h,
+                                                   "control_period_s"))
+    else:
+      self.control_period_steps = period_to_steps(options.control_period_s, self.h,
+                                                  "control_period_s")
+    self.control_period_s = (1.0 / self.stim.frequency_hz if self.control_period_steps is None
+                             else self.control_period_steps * self.h)
+    # The reference at every physics step (rad), computed once: episodes share it.
+    t = np.arange(self.n_total + 1) * self.h
+    self.ref = np.array([self.scenario.reference(float(x))[0] for x in t], dtype=float)
+    self.nominal = None
+    if options.randomize > 0:
+      from fesmj.sweep.config import SweepConfig, nominal_values
+      self._sweep = SweepConfig(scenario="steps", preset=self.config.preset,
+                                uncertainty=options.randomize,
+                                overrides=tuple(self.config.overrides))
+      self.nominal = nominal_values(self._sweep)
+    m = self.plant.model
+    self.n_action = 3 if options.pulse_width_action else 2
+    self.n_obs = 3 + options.preview + (6 if options.observe_state else 0)
+    self.nc = mujoco.mj_stateSize(m, CONTROL_SPEC)
+    self.nrec = mujoco.mj_stateSize(m, RECORD_SPEC)
+    iq, ih = self.plant.actuator_ids
+    # u_ch goes to userdata[actuator id], alpha to ctrl[actuator id] (MujocoStepper's layout).
+    self.slots = np.array([m.nu + iq, iq, m.nu + ih, ih], dtype=np.int64)
+    self.c_theta = 1 + self.plant.qpos_adr
+    self.c_omega = 1 + m.nq + self.plant.dof_adr
+    self.c_act = 1 + m.nq + m.nv
+    self._pulse_width_range()
+    self.obs_low, self.obs_high = self.observation_bounds()
+
+  def new_episode(self, rng: np.random.Generator) -> "Episode":
+    """A fresh episode, its plant (:meth:`randomized`) and sensor-noise seed drawn from
+    ``rng`` (the env's seeded generator), in that order."""
+    from fesmj.envs.episode import Episode
+    plant, stim, values = self.randomized(rng)
+    return Episode(self, plant, stim, values, int(rng.integers(0, 2**63 - 1)))
+
+  def episode_of(self, values: dict[str, float], noise_seed: int) -> "Episode":
+    """The episode of drawn ``values`` (a snapshot's), without drawing."""
+    from fesmj.envs.episode import Episode
+    if not values:
+      return Episode(self, self.plant, self.stim, {}, noise_seed)
+    plant, stim = self._perturbed(values)
+    return Episode(self, plant, stim, dict(values), noise_seed)
+
+  def _pulse_width_range(self) -> None:
+    """(PW_lo, PW_hi) of the action's third entry, and I_top at each PW (module docstring)."""
+    from fesmj.loop.delivery import MAX_CHARGE_UC
+    profile, stim = self.stim.profile, self.stim
+    if self.options.pulse_width_action:
+      if profile is not None:
+        lo, hi = profile.pulse_width_min_us, profile.pulse_width_max_us
+      else:
+        lo, hi = 0.0, float(stim.pulse_width_us)
+    else:
+      lo = hi = float(stim.pulse_width_us)
+    self.pw_range = (float(lo), float(hi))
+    ceiling = (min(profile.current_max_ma, stim.max_current_ma) if profile is not None
+               else float(stim.max_current_ma))
+    self.current_ceiling = float(ceiling)
+    self._charge_bound = MAX_CHARGE_UC * 1e3
+    # The most charge (mA us) both muscles can take per physics step: the reward's c scale.
+    self.top_charge = 2.0 * min(ceiling, self._charge_bound / hi) * hi if hi > 0 else 0.0
+
+  def current_top(self, pw_us: float) -> float:
+    """I_top (mA) at pulse width ``pw_us``: the ceiling and the charge bound, the least."""
+    if pw_us <= 0.0:
+      return self.current_ceiling
+    return min(self.current_ceiling, self._charge_bound / pw_us)
+
+  def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of the observation (module docstring): angles within the joint range widened
+    by 10 deg [choice: room for sensor noise and MuJoCo's soft limit], velocities within
+    +-:data:`VELOCITY_BOUND_RAD_S`, fitness and F/F0 within [0, 2]."""
+    lo, hi = self.range_rad
+    pad = math.radians(10.0)
+    v = VELOCITY_BOUND_RAD_S
+    low = [lo - pad, -v] + [lo - pad] * (1 + self.options.preview)
+    high = [hi + pad, v] + [hi + pad] * (1 + self.options.preview)
+    if self.options.observe_state:
+      low += [0.0, 0.0, 0.0, 0.0, lo - pad, -v]
+      high += [1.0, 1.0, 2.0, 2.0, hi + pad, v]
+    return np.array(low, dtype=np.float64), np.array(high, dtype=np.float64)
+
+  def randomized(self, rng: np.random.Generator):
+    """(plant, stimulation, drawn values) for one episode: the task's own without
+    ``randomize``, else a perturbed copy (module docstring of :class:`EnvOptions`)."""
+    if self.nominal is None:
+      return self.plant, self.stim, {}
+    from fesmj.sweep.config import PARAMETERS, perturbed_values
+    factors = rng.uniform(-self.options.randomize, self.options.randomize,
+                          size=len(PARAMETERS)) + 1.0
+    values, _ = perturbed_values(self.nominal, factors)
+    return (*self._perturbed(values), values)
+
+  def _perturbed(self, values: dict[str, float]):
+    from fesmj.config import RunConfig, SolverOptions
+    config = RunConfig.parse({**dict(self.config.overrides),
+                              **{k: repr(v) for k, v in values.items()}},
+                             preset=self.config.preset, profile=self.config.profile,
+                             scenario=self.config.scenario.name,
+                             solver=SolverOptions(timestep_s=self.options.timestep_s,
+                                                  integrator=self.options.integrator))
+    return config.load_plant(), config.stimulation

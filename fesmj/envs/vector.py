@@ -1,0 +1,212 @@
+"""N knees of ``fesmj/KneeFES-v0`` stepped together on MuJoCo's thread pool (``mujoco.batch``).
+
+``gymnasium.make_vec("fesmj/KneeFES-v0", num_envs=N, vectorization_mode="vector_entry_point",
+nthread=T)`` makes a :class:`KneeFESVectorEnv`: one ``mujoco.batch.Batch`` of N simulations on
+T threads (0: every CPU), with the compiled muscle callback (a C function, which the batch's
+threads may call; a Python callback makes the batch raise) installed around each call only.
+Per env step, each sub-env's delivery stage writes its muscles' inputs for every physics step of
+the period (:func:`fesmj.envs.kernel.segment_inputs`, the single env's function), one
+``Batch.rollout`` steps all sub-envs whose period has that many physics steps (a device's pulses
+are 33 or 34 steps of 1 ms apart at 30 Hz: at most two calls) and records their states, and each
+sub-env's sensor, reward and observation follow (:func:`fesmj.envs.kernel.segment_sense`). MuJoCo
+guarantees the batch is bit-identical to one ``MjData`` per simulation at any thread count, and
+the delivery and sensor stages are the single env's, so sub-env i equals a single env reset with
+the same seed and given the same actions, bit for bit (tested).
+
+Seeds: ``reset(seed=s)`` seeds sub-env i with s + i (as Gymnasium's ``SyncVectorEnv``).
+Autoreset: Gymnasium's ``NEXT_STEP`` mode: the step after a sub-env's episode ended resets it
+(its action is ignored; reward 0, not terminated, not truncated). ``info`` is Gymnasium's vector
+form (a key's values per sub-env, with its ``_key`` mask).
+
+May use: :mod:`fesmj.envs.episode`, :mod:`fesmj.envs.kernel`, :mod:`fesmj.envs.knee`,
+:mod:`fesmj.errors`, :mod:`fesmj.loop`, :mod:`fesmj.render`, gymnasium, mujoco, numpy.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import mujoco
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from fesmj.envs.episode import Episode
+from fesmj.envs.options import CONTROL_SPEC, RECORD_SPEC, EnvOptions
+from fesmj.envs.task import KneeTask
+from fesmj.envs.knee import callback_blocks, initial_record, installed
+from fesmj.errors import InputError
+
+__all__ = ["KneeFESVectorEnv"]
+
+
+class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
+  """N knees on one ``mujoco.batch.Batch`` (module docstring); options: :class:`EnvOptions`."""
+
+  metadata = {"render_modes": ["rgb_array"], "render_fps": 50,
+              "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+  def __init__(self, num_envs: int = 1, *, nthread: int = 1, render_mode: str | None = None,
+               max_episode_steps: int | None = None, **options: Any):
+    from mujoco.batch import Batch
+    for name, value, low in (("num_envs", num_envs, 1), ("nthread", nthread, 0)):
+      if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+              and value >= low):
+        raise InputError(name, value, f"a whole number >= {low}")
+    if max_episode_steps is not None:
+      raise InputError("max_episode_steps", max_episode_steps,
+                       "None: the scenario's duration is the time limit (scenario.duration_s)")
+    if render_mode not in (None, "rgb_array"):
+      raise InputError("render_mode", render_mode, "None or 'rgb_array'")
+    self.options = EnvOptions.from_kwargs(options)
+    self.task = task = KneeTask(self.options)
+    self.num_envs = int(num_envs)
+    self.render_mode = render_mode
+    self.metadata = dict(self.metadata, render_fps=1.0 / task.control_period_s)
+    self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (task.n_action,),
+                                                    dtype=np.float64)
+    self.single_observation_space = gymnasium.spaces.Box(task.obs_low, task.obs_high,
+                                                         dtype=np.float64)
+    self.action_space = gymnasium.vector.utils.batch_space(self.single_action_space,
+                                                           self.num_envs)
+    self.observation_space = gymnasium.vector.utils.batch_space(self.single_observation_space,
+                                                                self.num_envs)
+    self.batch = Batch(task.plant.model, self.num_envs, int(nthread))
+    self._blocks = callback_blocks(task.plant)  # the compiled cfuncs serve every fesmj knee model
+    self._rngs: list[np.random.Generator | None] = [None] * self.num_envs
+    self.episodes: list[Episode | None] = [None] * self.num_envs
+    self._models_randomized = False
+    self._views: dict[int, Any] = {}
+
+  # --- resets -------------------------------------------------------------------------------
+  def _reset_one(self, i: int) -> tuple[np.ndarray, dict[str, Any]]:
+    from fesmj.loop.records import KneeState
+    from fesmj.loop.steppers import MujocoStepper
+    episode = self.task.new_episode(self._rngs[i])
+    self.episodes[i] = episode
+    stepper = MujocoStepper(episode.plant, KneeState())  # fesmj's initial state
+    m = episode.plant.model
+    full = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+    mujoco.mj_getState(m, stepper.d, full, mujoco.mjtState.mjSTATE_INTEGRATION)
+    self.batch.state[i, :] = full
+    state = initial_record(episode.plant, self.task, stepper.d)
+    episode.start(state)
+    return episode.observation(state, 0), dict(time_s=0.0, randomized=dict(episode.values))
+
+  def _update_models(self) -> None:
+    if self.task.nominal is not None:  # each sub-env on its own drawn plant
+      self.batch.set_models([e.plant.model for e in self.episodes])
+      self._models_randomized = True
+
+  def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+    """Resets every sub-env; ``seed`` an int (sub-env i gets seed + i) or one per sub-env."""
+    from gymnasium.utils import seeding
+    if options:
+      raise InputError("reset options", options, "none: set options at gymnasium.make_vec")
+    if seed is None:
+      seeds = [None] * self.num_envs
+    elif isinstance(seed, (int, np.integer)):
+      seeds = [int(seed) + i for i in range(self.num_envs)]
+    else:
+      seeds = list(seed)
+      if len(seeds) != self.num_envs:
+        raise InputError("seed", seed, f"an int or {self.num_envs} seeds (one per sub-env)")
+    obs = np.empty((self.num_envs, self.task.n_obs))
+    infos = []
+    for i, s in enumerate(seeds):
+      self._rngs[i], _ = seeding.np_random(s)
+      obs[i], info = self._reset_one(i)
+      infos.append(info)
+    self._update_models()
+    return obs, _vector_infos(infos)
+
+  # --- steps --------------------------------------------------------------------------------
+  def step(self, actions):
+    if any(e is None for e in self.episodes):
+      raise RuntimeError("call reset() before step()")
+    actions = np.asarray(actions, dtype=float)
+    if actions.shape != (self.num_envs, self.task.n_action):
+      raise InputError("actions", f"shape {actions.shape}",
+                       f"shape ({self.num_envs}, {self.task.n_action}): one action per sub-env")
+    n = self.num_envs
+    obs = np.empty((n, self.task.n_obs))
+    rewards = np.zeros(n)
+    terminated = np.zeros(n, dtype=bool)
+    truncated = np.zeros(n, dtype=bool)
+    infos: list[dict[str, Any] | None] = [None] * n
+    resets = [i for i, e in enumerate(self.episodes) if e.done]
+    active = [i for i, e in enumerate(self.episodes) if not e.done]
+    groups: dict[int, list[int]] = {}
+    for i in active:
+      _, nstep = self.episodes[i].inputs(actions[i])
+      groups.setdefault(nstep, []).append(i)
+    for nstep, ids in groups.items():
+      control = np.stack([self.episodes[i].control[:nstep] for i in ids])
+      with installed(self._blocks):
+        out = self.batch.rollout(nstep, control, CONTROL_SPEC, record=(RECORD_SPEC,),
+                                 ids=np.array(ids))
+      records = out[RECORD_SPEC]
+      for j, i in enumerate(ids):
+        episode = self.episodes[i]
+        episode.sense(records[j])
+        obs[i], rewards[i], terminated[i], truncated[i], infos[i] = episode.finish(records[j])
+    for i in resets:
+      obs[i], infos[i] = self._reset_one(i)
+    if resets:
+      self._update_models()
+    return obs, rewards, terminated, truncated, _vector_infos(infos)
+
+  def mujoco_warnings(self) -> list[dict[str, int]]:
+    """MuJoCo's warning counters per sub-env, by name, those > 0."""
+    return [{mujoco.mjtWarning(k).name: int(v) for k, v in enumerate(np.ravel(row)) if v}
+            for row in np.asarray(self.batch.warning).reshape(self.num_envs, -1)]
+
+  def render(self):
+    """A tuple of each sub-env's frame (:meth:`fesmj.envs.knee.KneeFESEnv.render`)."""
+    if self.render_mode is None:
+      return None
+    from fesmj.render.scene import KneeView
+    frames = []
+    for i, episode in enumerate(self.episodes):
+      if i not in self._views:
+        self._views[i] = KneeView(self.task.config.preset, episode.plant.params)
+      data = self.batch.get_data(i)
+      state = initial_record(episode.plant, self.task, data)
+      knee = episode.state_of(state)
+      view = self._views[i]
+      n_now = int(episode.bounds[min(episode.k, len(episode.bounds) - 1)])
+      frames.append(view.frame(knee["theta"], float(self.task.ref[n_now]),
+                               view.activation((knee["F_q"], knee["F_h"]))))
+    return tuple(frames)
+
+  def close_extras(self, **kwargs):
+    for view in self._views.values():
+      view.close()
+    self._views.clear()
+
+
+def _vector_infos(infos: list[dict[str, Any]]) -> dict[str, Any]:
+  """Gymnasium's vector ``info``: each key's values per sub-env (a float, int or bool array
+  where they are all numbers of one kind, else an object array), and its ``_key`` mask."""
+  n = len(infos)
+  out: dict[str, Any] = {}
+  keys: dict[str, None] = {}
+  for info in infos:
+    keys.update(dict.fromkeys(info))
+  for key in keys:
+    mask = np.array([key in info for info in infos])
+    values = [info.get(key) for info in infos]
+    present = [v for v in values if v is not None]
+    kinds = {type(v) for v in present}
+    if kinds <= {float} or kinds <= {int} or kinds <= {bool}:
+      dtype = {float: np.float64, int: np.int64, bool: np.bool_}[kinds.pop()] if kinds else float
+      array = np.zeros(n, dtype=dtype)
+      for i, v in enumerate(values):
+        if v is not None:
+          array[i] = v
+    else:
+      array = np.empty(n, dtype=object)
+      for i, v in enumerate(values):
+        array[i] = v
+    out[key], out[f"_{key}"] = array, mask
+  return out

@@ -1,0 +1,359 @@
+"""The Gymnasium environment ``fesmj/KneeFES-v0`` and its vector env (issue 14).
+
+Physics and numerics: the env's trajectory equals a plain-Python loop over the same pure
+functions with MuJoCo stepped from Python (the Python muscle callback), bit for bit; the vector
+env's sub-envs equal single envs bit for bit at 1 and 2 threads, through autoresets and domain
+randomisation; a pickled env reproduces its future; the action maps onto the device's grid and
+limits; the episode metrics equal fesmj's metrics of the logged run.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+
+import fesmj.envs  # noqa: E402 - registers fesmj/KneeFES-v0
+from fesmj.envs.options import EnvOptions  # noqa: E402
+from fesmj.envs.task import KneeTask  # noqa: E402
+from fesmj.errors import InputError  # noqa: E402
+from fesmj.plant.callback_state import installed_callbacks  # noqa: E402
+
+ENV = fesmj.envs.ENV_ID
+#: A short clinical episode: 0.5 s of the steps scenario (15 pulses at 30 Hz).
+SHORT = {"scenario.duration_s": "0.5"}
+
+
+def _no_callbacks() -> bool:
+  return all(v is None for v in installed_callbacks().values())
+
+
+def _rollout(env, seed, actions):
+  obs, _ = env.reset(seed=seed)
+  out = [obs]
+  rewards = []
+  for a in actions:
+    obs, r, terminated, truncated, info = env.step(a)
+    out.append(obs)
+    rewards.append(r)
+    if terminated or truncated:
+      break
+  return np.array(out), np.array(rewards), info
+
+
+# --- Gymnasium's own checker ----------------------------------------------------------------
+
+@pytest.mark.parametrize("options", [{}, {"profile": "clinical"}], ids=["default", "clinical"])
+def test_check_env_passes_with_render_mode(options):
+  from gymnasium.utils.env_checker import check_env
+  env = gymnasium.make(ENV, render_mode="rgb_array", **options)
+  with __import__("warnings").catch_warnings():
+    __import__("warnings").simplefilter("error")  # the checker's warnings fail the test
+    check_env(env.unwrapped)
+  env.reset(seed=0)
+  frame = env.render()
+  assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+  assert frame.std() > 0  # a picture, not a blank
+  # one env step is one control period, and the video runs at that rate
+  assert env.metadata["render_fps"] == pytest.approx(1.0 / env.unwrapped.task.control_period_s)
+  env.close()
+  assert _no_callbacks()
+
+
+def test_one_env_step_is_one_pulse_of_the_device():
+  env = gymnasium.make(ENV, profile="clinical").unwrapped
+  assert env.task.control_period_s == pytest.approx(1 / 30)  # RehaStim 2 at 30 Hz
+  env.reset(seed=1)
+  counts = []
+  for _ in range(6):
+    n0, nstep = env.episode.segment
+    counts.append(nstep)
+    _, _, _, _, info = env.step(np.array([0.0, -1.0]))
+  # 1 ms physics steps: pulses 33 or 34 steps apart, 200 ms of them in six pulses
+  assert set(counts) <= {33, 34} and sum(counts) == 200
+  # the device's clock starts with the first command, 20 ms late (its latency): onsets at
+  # m = n - 20 with a new floor(m h f), m < 180
+  assert info["pulses"] == math.floor(179 * 1e-3 * 30 + 1e-9) + 1
+  default = gymnasium.make(ENV).unwrapped
+  assert default.task.control_period_s == pytest.approx(0.02)
+  assert env.metadata["render_fps"] == pytest.approx(30.0)
+
+
+# --- determinism, vector env, pickling --------------------------------------------------------
+
+def test_same_seed_and_actions_give_identical_observations_and_rewards():
+  actions = np.random.default_rng(7).uniform(-1, 0.2, size=(40, 2))
+  a = gymnasium.make(ENV, profile="clinical", randomize=0.15)
+  b = gymnasium.make(ENV, profile="clinical", randomize=0.15)
+  oa, ra, _ = _rollout(a, 21, actions)
+  ob, rb, _ = _rollout(b, 21, actions)
+  assert np.array_equal(oa, ob) and np.array_equal(ra, rb)
+  oc, rc, _ = _rollout(b, 22, actions)  # another seed: other noise and another plant
+  assert not np.array_equal(oa[:len(oc)], oc[:len(oa)])
+
+
+@pytest.mark.parametrize("nthread", [1, 2])
+def test_vector_sub_envs_equal_single_envs_bit_for_bit(nthread):
+  options = dict(profile="clinical", randomize=0.2, overrides=SHORT)
+  n = 3
+  vec = gymnasium.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point",
+                           nthread=nthread, **options)
+  singles = [gymnasium.make(ENV, **options) for _ in range(n)]
+  obs_v, _ = vec.reset(seed=40)
+  obs_s = [s.reset(seed=40 + i)[0] for i, s in enumerate(singles)]
+  assert all(np.array_equal(obs_v[i], obs_s[i]) for i in range(n))
+  rng = np.random.default_rng(3)
+  ends = 0
+  for _ in range(40):  # past the 15-step episodes: sub-envs autoreset on the next step
+    actions = rng.uniform(-1, 0.5, size=(n, 2))
+    obs_v, rew_v, term_v, trunc_v, info_v = vec.step(actions)
+    for i, single in enumerate(singles):
+      if single.unwrapped.episode.done:  # Gymnasium's next-step autoreset
+        obs, _ = single.reset()
+        assert np.array_equal(obs_v[i], obs) and rew_v[i] == 0.0
+        assert not term_v[i] and not trunc_v[i]
+        continue
+      obs, r, term, trunc, info = single.step(actions[i])
+      assert np.array_equal(obs_v[i], obs) and rew_v[i] == r
+      assert term_v[i] == term and trunc_v[i] == trunc
+      assert info_v["clipped_commands"][i] == info["clipped_commands"]
+      ends += term or trunc
+  assert ends >= n  # every sub-env ended an episode and went on
+  vec.close()
+  assert _no_callbacks()
+
+
+def test_pickled_env_reproduces_its_future():
+  env = gymnasium.make(ENV, profile="clinical", randomize=0.1).unwrapped
+  env.reset(seed=5)
+  rng = np.random.default_rng(11)
+  for _ in range(12):
+    env.step(rng.uniform(-1, 0, 2))
+  clone = pickle.loads(pickle.dumps(env))
+  for _ in range(20):
+    a = rng.uniform(-1, 0.3, 2)
+    o1, r1, t1, u1, i1 = env.step(a)
+    o2, r2, t2, u2, i2 = clone.step(a)
+    assert np.array_equal(o1, o2) and r1 == r2 and (t1, u1) == (t2, u2)
+  # and the generator: the next episodes draw the same plant and noise
+  assert np.array_equal(env.reset()[0], clone.reset()[0])
+  assert env.episode.values == clone.episode.values != {}
+
+
+# --- the env against a plain reference path -----------------------------------------------
+
+def test_env_equals_a_plain_python_loop_of_the_same_functions():
+  """Reference: MuJoCo stepped from Python with the Python muscle and passive callbacks, the
+  delivery and sensor stages called per physics step as fesmj.loop.simulate does."""
+  from gymnasium.utils import seeding
+
+  from fesmj.loop.delivery import deliver, sense
+  from fesmj.loop.records import KneeState
+  from fesmj.loop.steppers import MujocoStepper
+  from fesmj.plant.callbacks import muscle_callbacks, passive_callbacks
+
+  options = dict(profile="clinical", randomize=0.2)
+  actions = np.random.default_rng(2).uniform(-1, 0.4, size=(25, 2))
+  env_obs, env_rewards, _ = _rollout(gymnasium.make(ENV, **options), 9, actions)
+
+  task = KneeTask(EnvOptions(**options))
+  episode = task.new_episode(seeding.np_random(9)[0])
+  plant, p, h = episode.plant, episode.pipe, task.h
+  stepper = MujocoStepper(plant, KneeState())
+  x = stepper.state()
+  measured = [sense(0, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)]
+  with muscle_callbacks(plant), passive_callbacks(plant):
+    for k, a in enumerate(actions):
+      cmd_q, cmd_h, pw = episode.command(a)
+      for n in range(episode.bounds[k], episode.bounds[k + 1]):
+        out = deliver(n, cmd_q, cmd_h, pw, h, p.di, p.df, p.stim, p.cmd_buf, p.pulse_buf,
+                      p.cnt)
+        assert stepper.step(out[:4])
+        x = stepper.state()
+        m = sense(n + 1, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)
+      measured.append(m)
+  measured = np.array(measured)
+  assert np.array_equal(env_obs[:, :2], measured[:len(env_obs)])
+  assert len(env_rewards) == len(actions)
+  assert _no_callbacks()
+
+
+def test_episode_metrics_are_fesmj_metrics_of_the_logged_run():
+  env = gymnasium.make(ENV, overrides={"scenario.duration_s": "1.0"}).unwrapped
+  env.reset(seed=0)
+  rewards = []
+  while True:
+    obs, r, term, trunc, info = env.step(np.array([-0.5, -0.9]))
+    rewards.append(r)
+    if term or trunc:
+      break
+  assert trunc and not term and env.episode.k == 50  # 1 s of 20 ms steps
+  metrics = info["metrics"]
+  log, ref = env.episode.log, env.task.ref
+  e = np.degrees(log[:, 0] - ref)
+  assert metrics["rms_error_deg"] == pytest.approx(math.sqrt(np.mean(e ** 2)), rel=1e-12)
+  assert metrics["max_abs_error_deg"] == pytest.approx(np.abs(e).max(), rel=1e-12)
+  # the running RMS over physics steps 1..N and the episode's agree to the one extra row (t=0)
+  n = len(e) - 1
+  assert info["error_deg"] == pytest.approx(e[-1], rel=1e-12)
+  assert math.sqrt(env.episode.sq_error / n) == pytest.approx(
+      math.radians(math.sqrt(np.mean(e[1:] ** 2))), rel=1e-12)
+  q_top = env.task.current_top(env.task.pw_range[0])
+  assert metrics["max_current_ma"]["quadriceps"] == pytest.approx(0.25 * q_top, rel=1e-12)
+  assert all(0.0 <= r <= 1.0 for r in rewards)
+
+
+# --- actions, observations, termination ---------------------------------------------------------
+
+def test_random_actions_raise_no_error_and_no_mujoco_warning():
+  env = gymnasium.make(ENV, profile="clinical")
+  env.action_space.seed(0)
+  env.reset(seed=0)
+  episodes = 0
+  for _ in range(1000):
+    obs, r, term, trunc, _ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs) and 0.0 <= r <= 1.0
+    assert env.unwrapped.mujoco_warnings() == {}
+    if term or trunc:
+      episodes += 1
+      env.reset()
+  assert _no_callbacks()
+
+
+def test_actions_outside_the_space_are_clipped_and_counted_nan_is_an_error():
+  env = gymnasium.make(ENV, profile="clinical").unwrapped
+  env.reset(seed=0)
+  _, _, _, _, info = env.step(np.array([3.0, -7.0]))
+  assert info["clipped_actions"] == 1
+  inside = env.episode.command(np.array([1.0, -1.0]))
+  assert env.episode.command(np.array([3.0, -7.0])) == inside  # clipped onto the bounds
+  top = env.task.current_top(env.task.pw_range[0])
+  assert inside[0] == top and inside[1] == 0.0
+  for bad in ([float("nan"), 0.0], [0.0, float("inf")], [0.1], "ab"):
+    with pytest.raises(InputError, match="action") as err:
+      env.step(np.array(bad) if not isinstance(bad, str) else bad)
+    assert "\n" not in str(err.value) and "finite" in str(err.value)
+  assert _no_callbacks()
+
+
+def test_delivered_stimulation_lies_on_the_device_grid_and_pulse_width_action():
+  env = gymnasium.make(ENV, profile="clinical", pulse_width_action=True).unwrapped
+  assert env.action_space.shape == (3,)
+  lo, hi = env.task.pw_range
+  profile = env.task.stim.profile
+  assert (lo, hi) == (profile.pulse_width_min_us, profile.pulse_width_max_us)
+  env.reset(seed=0)
+  for a in ([0.3, -0.2, -1.0], [0.1, 0.05, 1.0], [0.77, 0.0, 0.123]):
+    _, _, _, _, info = env.step(np.array(a))
+  log = env.episode.log[:env.episode.bounds[env.episode.k]]
+  on = log[:, 1] > 0
+  assert on.any()
+  step = profile.current_step_ma
+  assert np.allclose(log[on, 1] / step, np.round(log[on, 1] / step), atol=1e-9)
+  assert log[:, 3].min() >= lo and log[:, 3].max() <= hi
+  assert np.allclose(log[:, 3] / profile.pulse_width_step_us,
+                     np.round(log[:, 3] / profile.pulse_width_step_us), atol=1e-9)
+
+
+def test_leaving_the_joint_range_terminates_with_the_time_and_angle():
+  env = gymnasium.make(ENV).unwrapped  # paper knee: full hamstrings flexes it to the stop
+  env.reset(seed=0)
+  for _ in range(200):
+    _, _, term, trunc, info = env.step(np.array([-1.0, 1.0]))
+    if term or trunc:
+      break
+  assert term and not trunc
+  hi = math.degrees(env.task.range_rad[1])
+  assert info["left_range"]["angle_deg"] > hi and info["left_range"]["time_s"] > 0
+  assert "metrics" in info
+  with pytest.raises(RuntimeError, match="reset"):
+    env.step(np.array([0.0, 0.0]))
+
+
+def test_segment_sense_stops_at_the_first_bad_record():
+  """A diverged step (NaN, or MuJoCo's reset of the time) ends the good records."""
+  from fesmj.envs.kernel import segment_sense
+  task = KneeTask(EnvOptions())
+  episode = task.new_episode(np.random.default_rng(0))
+  rec = np.zeros((6, task.nrec))
+  rec[:, 0] = (np.arange(6) + 1) * task.h
+  rec[:, task.c_theta] = 1.5
+  for bad, expect in ((lambda r: r.__setitem__((3, task.c_omega), np.nan), 3),
+                      (lambda r: r.__setitem__((4, 0), 0.0), 4), (lambda r: None, 6)):
+    records = rec.copy()
+    bad(records)
+    p = episode.pipe
+    segment_sense(0, 6, task.h, records, task.c_theta, task.c_omega, p.si, p.sf, p.angle_buf,
+                  p.sst, p.noise, task.ref, episode.delivered, episode.log, episode.res)
+    assert episode.res[1] == expect
+
+
+def test_observation_hides_state_unless_asked():
+  hidden = gymnasium.make(ENV, preview=3)
+  shown = gymnasium.make(ENV, preview=3, observe_state=True, fatigue=True)
+  assert hidden.observation_space.shape == (6,)
+  assert shown.observation_space.shape == (12,)
+  assert np.isfinite(shown.observation_space.low).all()
+  assert np.isfinite(shown.observation_space.high).all()
+  shown.reset(seed=0)
+  for _ in range(30):
+    obs, _, term, trunc, _ = shown.step(np.array([-0.4, -1.0]))
+    assert not (term or trunc)
+  fitness_q, force_q = obs[6], obs[8]
+  assert fitness_q < 1.0 and force_q > 0.0  # fatigue on: the stimulated quadriceps tires
+  # the preview is the reference at the next control instants
+  task = shown.unwrapped.task
+  k = shown.unwrapped.episode.k
+  bounds = shown.unwrapped.episode.bounds
+  assert np.array_equal(obs[3:6], task.ref[bounds[k + 1:k + 4]])
+
+
+def test_domain_randomisation_is_seeded_and_within_its_range():
+  from fesmj.sweep.config import PARAMETERS
+  env = gymnasium.make(ENV, randomize=0.2).unwrapped
+  _, info_a = env.reset(seed=3)
+  _, info_b = env.reset(seed=3)
+  _, info_c = env.reset(seed=4)
+  assert info_a["randomized"] == info_b["randomized"] != info_c["randomized"]
+  nominal = env.task.nominal
+  for name in PARAMETERS:
+    ratio = info_a["randomized"][name] / nominal[name]
+    assert 0.8 <= ratio <= 1.2 or name == "body.inertia_kgm2"
+  plant = env.episode.plant.params  # the last reset's
+  assert plant.quadriceps.max_force_n == info_c["randomized"]["quadriceps.max_force_n"]
+  assert env.episode.pipe.stim[0] != 0  # the drawn stimulator rates reach the delivery stage
+
+
+@pytest.mark.parametrize("options, field", [
+    (dict(randomize=1.5), "randomize"), (dict(control_period_s=0.0125), "control_period_s"),
+    (dict(charge_weight=2.0), "charge_weight"), (dict(colour="red"), "colour"),
+    (dict(profile="hospital"), "profile"), (dict(preview=-1), "preview"),
+    (dict(fatigue="yes"), "fatigue"), (dict(overrides={"quadriceps.max_force_n": "-3"}),
+                                       "quadriceps.max_force_n")])
+def test_bad_options_are_one_line_errors_naming_the_field(options, field):
+  with pytest.raises(InputError) as err:
+    gymnasium.make(ENV, **options)
+  assert field in str(err.value) and "\n" not in str(err.value)
+
+
+def test_callbacks_restored_when_a_step_raises():
+  env = gymnasium.make(ENV).unwrapped
+  env.reset(seed=0)
+  env.episode.pipe.noise = None  # a broken episode: the kernel call raises inside the block
+  with pytest.raises(Exception):
+    env.step(np.array([0.0, 0.0]))
+  assert _no_callbacks()
+
+
+def test_env_bench_reports_steps_per_second_and_overhead():
+  from fesmj.envs.bench import run_env_bench
+  report = run_env_bench(rounds=1, vector_envs=2)
+  for name in ("single", "vector_1_thread", "vector_2_threads"):
+    row = report["rows"][name]
+    assert row["env_steps_per_s"] > 0 and row["ratio_to_plain"] > 0
+    assert row["physics_steps_per_env_step"] == pytest.approx(20.0)
+  assert report["rows"]["vector_2_threads"]["num_envs"] == 2
