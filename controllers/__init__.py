@@ -56,7 +56,8 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
   Args:
     name: one of :data:`CONTROLLERS` (``hosm``, ``super_twisting``, ``smc``, ``pid``).
     overrides: keys without the ``ctrl.`` prefix: a field of the law's record (e.g.
-      ``convergence_gain``), of :class:`CoContractionParams` (``xi_q``, ``xi_h``, ``u_nom``),
+      ``convergence_gain``, ``form``), of :class:`CoContractionParams` (``xi_q``, ``xi_h``,
+      ``u_nom``, ``tau1``, ``tau2``),
       of :class:`FeedforwardParams` (``feedforward``, ``feedforward_lead_s``,
       ``feedforward_accel_step_s``), or ``period_s`` (s). ``pulse_width_us`` is refused: the
       pulse width is the stimulator's, ``stim.pulse_width_us``.
@@ -97,7 +98,7 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
       raise InputError("ctrl.feedforward", ff_params.feedforward.value,
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
-                                          params=ff_params)
+                                          tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
   return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)
 
 

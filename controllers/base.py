@@ -71,10 +71,12 @@ class ControlSignals:
 class CoContractionParams:
   """How the normalised control u becomes two currents (paper eqs. 11-12, MODEL.md section 6).
 
-  u > 0: I_q = min(|u| / u_nom, 1) I_max, I_h = xi_q I_q;
-  u < 0: I_h = min(|u| / u_nom, 1) I_max, I_q = xi_h I_h. xi = 0 is the paper's On-Off strategy.
-  I_max and the pulse width are the stimulator's (``stim.max_current_ma``,
-  ``stim.pulse_width_us``), not fields of this record.
+  u > 0: I_q = min(tau1 |u| / u_nom, 1) I_max, I_h = xi_q I_q;
+  u < 0: I_h = min(tau2 |u| / u_nom, 1) I_max, I_q = xi_h I_h. xi = 0 is the paper's On-Off
+  strategy. tau1, tau2 are the sign-dependent scale factors of the paper's section IV ("the
+  resulting control variable u was scaled, according to its sign by tau_1 (respectively tau_2) to
+  the normalized amplitude of the current stimulation"). I_max and the pulse width are the
+  stimulator's (``stim.max_current_ma``, ``stim.pulse_width_us``), not fields of this record.
   """
 
   xi_q: float = quantity(
@@ -88,8 +90,19 @@ class CoContractionParams:
       source="[choice] quadriceps co-contraction while the hamstrings are driven; as xi_q")
   u_nom: float = quantity(
       1.0, "-", lo=0.0, lo_open=True,
-      source="[choice] nominal |u| that maps to I_max. 1 matches the HOSM saturation |u| <= 1 of "
-             "paper eq. 8, so the whole control range maps onto 0..I_max")
+      source="[paper, value a choice] u_nom of eqs. 11-12, the nominal |u| that maps to I_max; "
+             "the paper gives no value (../shared/design/REALISM.md section 5). 1 matches the "
+             "HOSM saturation |u| <= 1 of paper eq. 8, so the whole control range maps onto "
+             "0..I_max")
+  tau1: float = quantity(
+      1.0, "-", lo=0.0, lo_open=True,
+      source="[paper, value a choice] tau_1 of section IV, the scale of u > 0 (quadriceps) to "
+             "the normalised current amplitude; the paper gives no value. 1 applies eq. 11 as "
+             "printed (and keeps every earlier result bit for bit)")
+  tau2: float = quantity(
+      1.0, "-", lo=0.0, lo_open=True,
+      source="[paper, value a choice] tau_2 of section IV, the scale of u < 0 (hamstrings), as "
+             "tau1; 1 applies eq. 12 as printed")
 
   def __post_init__(self):
     validate_fields(self)
@@ -109,16 +122,18 @@ class CoContraction:
 
   def __call__(self, u: float) -> StimulationCommand:
     p = self.params
-    i_q, i_h = allocate(u, p.xi_q, p.xi_h, p.u_nom, self.max_current_ma)
+    i_q, i_h = allocate(u, p.xi_q, p.xi_h, p.u_nom, p.tau1, p.tau2, self.max_current_ma)
     return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
                               pulse_width_us=self.pulse_width_us)
 
 
-def allocate(u: float, xi_q: float, xi_h: float, u_nom: float,
+def allocate(u: float, xi_q: float, xi_h: float, u_nom: float, tau1: float, tau2: float,
              max_current_ma: float) -> tuple[float, float]:
-  """(I_q, I_h) in mA for control u [paper eqs. 11-12 with |u|, MODEL.md section 6]; plain
-  numbers, also compiled by :mod:`fesmj.loop.fast`."""
-  drive = min(abs(u) / u_nom, 1.0) * max_current_ma
+  """(I_q, I_h) in mA for control u [paper eqs. 11-12 with |u|, scaled by tau1 (u > 0) or tau2
+  (u < 0) as in its section IV; MODEL.md section 6]; plain numbers, also compiled by
+  :mod:`fesmj.loop.fast`. tau = 1 multiplies exactly, so it changes no bit."""
+  scale = tau1 if u > 0.0 else tau2
+  drive = min(scale * abs(u) / u_nom, 1.0) * max_current_ma
   if u > 0.0:
     i_q, i_h = drive, xi_q * drive
   elif u < 0.0:

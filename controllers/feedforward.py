@@ -12,7 +12,8 @@ lag, and inverts the plant's static chain:
    F_h = T_m / d_h. The steady isometric force of the contractile element is alpha F0
    (MODEL.md section 4 with eps' = 0), so alpha = F / F0, capped at 1.
 3. Recruitment inverted (MODEL.md section 5): the current whose charge I PW gives alpha.
-4. u_ff = +-(I / I_max) u_nom, the inverse of the co-contraction allocation (paper eq. 11-12).
+4. u_ff = +-(I / I_max) u_nom / tau, the inverse of the co-contraction allocation (paper
+   eqs. 11-12; tau = tau1 for the quadriceps, tau2 for the hamstrings, section IV).
 
 theta_d'' is the central difference of the reference's velocity over ``accel_step_s``. The
 feedforward is added to the feedback law's u (:class:`controllers.base.Controller`); the law's
@@ -93,16 +94,19 @@ class InverseModelFeedforward:
     reference: t -> (theta_d rad, theta_d' rad/s), evaluated up to ``lead_s`` ahead.
     plant: the plant's parameters (the model the feedforward inverts).
     stim: stimulation parameters (recruitment, I_max, the pulse width of every command).
-    u_nom: of the allocation the feedback law uses.
+    u_nom, tau1, tau2: of the allocation the feedback law uses
+      (:class:`controllers.base.CoContractionParams`).
     params: lead and difference step.
   """
 
   def __init__(self, reference, plant: PlantParams, stim: StimulationParams, *, u_nom: float,
+               tau1: float = 1.0, tau2: float = 1.0,
                params: FeedforwardParams = FeedforwardParams()):
     self.reference = reference
     self.plant = plant
     self.stim = stim
     self.u_nom = u_nom
+    self.tau1, self.tau2 = tau1, tau2
     self.params = params
 
   def torque_nm(self, time_s: float) -> float:
@@ -120,10 +124,10 @@ class InverseModelFeedforward:
     theta = self.reference(t)[0]
     if torque < 0.0:
       alpha = -torque / self.plant.geometry.pulley_radius_m / self.plant.quadriceps.max_force_n
-      direction = 1.0
+      direction, scale = 1.0, self.tau1
     else:
       arm = hamstrings_moment_arm(theta, self.plant.geometry)
       alpha = torque / max(arm, 1e-6) / self.plant.hamstrings.max_force_n
-      direction = -1.0
+      direction, scale = -1.0, self.tau2
     current = inverse_recruitment(alpha, self.stim.pulse_width_us, self.stim)
-    return direction * min(current / self.stim.max_current_ma, 1.0) * self.u_nom
+    return direction * min(current / self.stim.max_current_ma, 1.0) * self.u_nom / scale

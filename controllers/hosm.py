@@ -1,7 +1,8 @@
-"""The paper's 2-sliding controller: the prescribed convergence law (MODEL.md section 6).
+"""The paper's 2-sliding controller: the prescribed convergence law (MODEL.md section 6), in
+the two readings of ``../shared/design/REALISM.md`` section 5 (``ctrl.form``).
 
 With the sliding variable s = (dTheta_d - dTheta) + lambda (Theta_d - Theta) [paper eq. 3],
-y1 = s and y2 = ds/dt, the control obeys [paper eqs. 8, 9, 13]
+y1 = s and y2 = ds/dt, the printed law (``form=integral``, the default) is [paper eqs. 8, 9, 13]
 
     du/dt = -u                                if |u| > 1
     du/dt = -V_M sign(y2 - g(y1))             if |u| <= 1
@@ -19,11 +20,25 @@ further from s (relative degree two in u, the paper's eq. 7); the finite-time gu
 eq. 10 then holds only as far as the muscle's force follows its recruitment quickly. The tests
 check the law on the double integrator it is made for; the steps scenario shows it on the knee.
 
+``form=direct`` is the other reading: the same switching law applied to u itself,
+
+    u = -V_M sign(y2 - g(y1)),   clipped to |u| <= 1 (|u| = 1 meaning I_max with u_nom = 1),
+
+Levant's 2-sliding law for a plant of relative degree two in u, s'' = phi + gamma u, which is
+what the paper's eqs. 4-7 derive (eq. 7) and what its condition 10 is written for (V_M >
+(Phi + sup|g' g|) / Gamma_m bounds phi against gamma u; Levant 1993, the "algorithm with a
+prescribed law of variation of s" for a relative degree of two). The paper prints eq. 8 and eq. 13 with u
+integrated, and does not say which it ran (REALISM.md section 5); V_M is then the magnitude of u
+(dimensionless) rather than its rate. u is bang-bang in {-V_M, 0, V_M}, so with V_M = 1 the
+current switches between 0 and I_max at the sampling rate.
+
 Discretisation at the sampling period T (the paper samples at 1e-4 s): y2 is a finite difference
 of s (the paper's choice) or Levant's robust exact differentiator; u is advanced with explicit
 Euler, u_(k+1) = u_k - T V_M sign(y2 - g(y1)) inside |u| <= 1, and with the exact decay
-u_(k+1) = u_k exp(-T) outside; the new u is applied over the next sample. Sign: u > 0 extends
-(quadriceps), MODEL.md section 6.
+u_(k+1) = u_k exp(-T) outside; the new u is applied over the next sample. The direct form
+computes u_(k+1) from the same y1, y2 with no memory of u. Sign: u > 0 extends (quadriceps),
+MODEL.md section 6. The allocation's u_nom, tau1 and tau2 (paper eqs. 11-12 and section IV) are
+:class:`controllers.base.CoContractionParams` fields, shared by both forms.
 
 May use: :mod:`controllers.base`, :mod:`controllers.differentiators`, :mod:`fesmj.jit`,
 :mod:`fesmj.loop.fast`, :mod:`fesmj.records`, numpy.
@@ -39,13 +54,20 @@ from controllers.base import Controller, allocate, sign, sliding_variable
 from controllers.differentiators import FiniteDifference, LevantDifferentiator
 from fesmj.records import documented, enum_quantity, quantity, validate_fields
 
-__all__ = ["Differentiator", "HOSMParams", "PrescribedConvergence", "convergence_curve",
-           "prescribed_convergence_step", "hosm_sample"]
+__all__ = ["Differentiator", "HOSMForm", "HOSMParams", "PrescribedConvergence",
+           "convergence_curve", "prescribed_convergence_step", "direct_convergence_control",
+           "hosm_sample"]
 
 
 class Differentiator(enum.Enum):
   FINITE_DIFFERENCE = "finite_difference"
   LEVANT = "levant"
+
+
+class HOSMForm(enum.Enum):
+  """Which reading of the paper's law (module docstring, REALISM.md section 5)."""
+  INTEGRAL = "integral"  # du/dt = -V_M sign(y2 - g(y1)): eqs. 8 and 13 as printed
+  DIRECT = "direct"      # u = -V_M sign(y2 - g(y1)): Levant's law for relative degree 2
 
 
 @documented
@@ -60,8 +82,16 @@ class HOSMParams:
       source="[paper] lambda_1 of the prescribed convergence curve g, eq. 9")
   exponent: float = quantity(0.7, "-", lo=0.5, hi=1.0, hi_open=True,
                              source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
-  max_rate_per_s: float = quantity(1.0, "1/s", lo=0.0, lo_open=True,
-                                   source="[paper] V_M, the rate of u in eq. 8")
+  max_rate_per_s: float = quantity(
+      1.0, "1/s", lo=0.0, lo_open=True,
+      source="[paper] V_M, the rate of u in eq. 8; with form=direct the magnitude of u itself "
+             "(-, the same number), clipped to 1")
+  form: HOSMForm = enum_quantity(
+      HOSMForm.INTEGRAL,
+      "[paper] which reading of the law: 'integral' integrates u (eqs. 8 and 13 as printed); "
+      "'direct' applies u = -V_M sign(y2 - g(y1)) to u itself, |u| <= 1 meaning I_max (the "
+      "relative-degree-2 law eqs. 4-7 and condition 10 call for; ../shared/design/REALISM.md "
+      "section 5, docs/MODEL.md section 6). The paper does not say which it ran")
   differentiator: Differentiator = enum_quantity(
       Differentiator.FINITE_DIFFERENCE,
       "[paper] y2 by a finite difference of s (section III.B); 'levant' selects Levant's "
@@ -91,8 +121,17 @@ def prescribed_convergence_step(u: float, y1: float, y2: float, period_s: float,
   return u - period_s * max_rate * sign(y2 - convergence_curve(y1, gain, exponent))
 
 
+def direct_convergence_control(y1: float, y2: float, max_rate: float, gain: float,
+                               exponent: float) -> float:
+  """One sample of the direct reading: u = -V_M sign(y2 - g(y1)) clipped to [-1, 1] (module
+  docstring); plain numbers, also compiled by :mod:`fesmj.loop.fast`."""
+  u = -max_rate * sign(y2 - convergence_curve(y1, gain, exponent))
+  return min(max(u, -1.0), 1.0)
+
+
 class PrescribedConvergence(Controller):
-  """HOSM with the prescribed convergence law (paper eqs. 3, 8, 9, 13), sampled at T."""
+  """HOSM with the prescribed convergence law (paper eqs. 3, 8, 9, 13), sampled at T, in
+  either reading (``params.form``)."""
 
   name = "hosm"
   params_type = HOSMParams
@@ -111,8 +150,12 @@ class PrescribedConvergence(Controller):
     y1 = sliding_variable(angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s,
                           p.slope_per_s)
     y2 = self._diff(y1)
-    self._u = prescribed_convergence_step(self._u, y1, y2, self.period_s, p.max_rate_per_s,
-                                          p.convergence_gain, p.exponent, self._decay)
+    if p.form is HOSMForm.DIRECT:
+      self._u = direct_convergence_control(y1, y2, p.max_rate_per_s, p.convergence_gain,
+                                           p.exponent)
+    else:
+      self._u = prescribed_convergence_step(self._u, y1, y2, self.period_s, p.max_rate_per_s,
+                                            p.convergence_gain, p.exponent, self._decay)
     return y1, self._u
 
   def compiled_sample(self):
@@ -129,20 +172,21 @@ class PrescribedConvergence(Controller):
     values = dict(slope_per_s=p.slope_per_s, period_s=self.period_s,
                   max_rate_per_s=p.max_rate_per_s, convergence_gain=p.convergence_gain,
                   exponent=p.exponent, decay=math.exp(-self.period_s),
+                  direct=float(p.form is HOSMForm.DIRECT),
                   xi_q=a.params.xi_q, xi_h=a.params.xi_h, u_nom=a.params.u_nom,
-                  max_current_ma=a.max_current_ma)
+                  tau1=a.params.tau1, tau2=a.params.tau2, max_current_ma=a.max_current_ma)
     law = np.array([values[name] for name in LAW_LAYOUT])
     alloc = np.array([values[name] for name in ALLOC_LAYOUT])
     return CompiledSample(function=_compiled_hosm_sample(), law=law, alloc=alloc)
 
 
 #: Slots of the packed law and allocation of :func:`hosm_sample` (units: 1/s, s, 1/s,
-#: (rad/s)^(1-rho)/s, -, -; -, -, -, mA).
+#: (rad/s)^(1-rho)/s, -, -, - (1 for form=direct, else 0); -, -, -, -, -, mA).
 LAW_LAYOUT = ("slope_per_s", "period_s", "max_rate_per_s", "convergence_gain", "exponent",
-              "decay")
-ALLOC_LAYOUT = ("xi_q", "xi_h", "u_nom", "max_current_ma")
-_SLOPE, _PERIOD, _MAX_RATE, _GAIN, _EXPONENT, _DECAY = range(len(LAW_LAYOUT))
-_XI_Q, _XI_H, _U_NOM, _I_MAX = range(len(ALLOC_LAYOUT))
+              "decay", "direct")
+ALLOC_LAYOUT = ("xi_q", "xi_h", "u_nom", "tau1", "tau2", "max_current_ma")
+_SLOPE, _PERIOD, _MAX_RATE, _GAIN, _EXPONENT, _DECAY, _DIRECT = range(len(LAW_LAYOUT))
+_XI_Q, _XI_H, _U_NOM, _TAU1, _TAU2, _I_MAX = range(len(ALLOC_LAYOUT))
 
 
 def hosm_sample(u, last, first, angle, velocity, ref_angle, ref_rate, law, alloc):
@@ -153,9 +197,13 @@ def hosm_sample(u, last, first, angle, velocity, ref_angle, ref_rate, law, alloc
   period = law[_PERIOD]
   y1 = sliding_variable(angle, velocity, ref_angle, ref_rate, law[_SLOPE])
   y2 = 0.0 if first else (y1 - last) / period
-  u = prescribed_convergence_step(u, y1, y2, period, law[_MAX_RATE], law[_GAIN], law[_EXPONENT],
-                                  law[_DECAY])
-  cur_q, cur_h = allocate(u, alloc[_XI_Q], alloc[_XI_H], alloc[_U_NOM], alloc[_I_MAX])
+  if law[_DIRECT] != 0.0:
+    u = direct_convergence_control(y1, y2, law[_MAX_RATE], law[_GAIN], law[_EXPONENT])
+  else:
+    u = prescribed_convergence_step(u, y1, y2, period, law[_MAX_RATE], law[_GAIN],
+                                    law[_EXPONENT], law[_DECAY])
+  cur_q, cur_h = allocate(u, alloc[_XI_Q], alloc[_XI_H], alloc[_U_NOM], alloc[_TAU1],
+                          alloc[_TAU2], alloc[_I_MAX])
   return u, y1, cur_q, cur_h
 
 
@@ -169,7 +217,10 @@ def _compiled_hosm_sample():
     sign_jit = compile_function(sign)
     curve = compile_function(convergence_curve, sign=sign_jit)
     step = compile_function(prescribed_convergence_step, sign=sign_jit, convergence_curve=curve)
+    direct = compile_function(direct_convergence_control, sign=sign_jit,
+                              convergence_curve=curve)
     _COMPILED_SAMPLE.append(compile_function(
         hosm_sample, inline=True, sliding_variable=compile_function(sliding_variable),
-        prescribed_convergence_step=step, allocate=compile_function(allocate)))
+        prescribed_convergence_step=step, direct_convergence_control=direct,
+        allocate=compile_function(allocate)))
   return _COMPILED_SAMPLE[0]
