@@ -13,9 +13,9 @@ script whose JSON it comes from, a table on lines of its own or a value inside a
 
 (a value never starts a line: a line that starts with an HTML comment opens a raw-HTML block in
 Markdown). A block's spec is either the name of a renderer below (tables and composite text),
-or ``value [min|max|median|count] PATH FORMAT``: the JSON value at PATH ('/' between keys or
-list indices; ``*`` for every item and ``FIELD=NUMBER`` for the list items whose FIELD equals
-NUMBER, then reduced by min, max or median, or counted), formatted with a Python format spec
+or ``value [min|max|median|count|sum] PATH FORMAT``: the JSON value at PATH ('/' between keys
+or list indices; ``*`` for every item and ``FIELD=NUMBER`` for the list items whose FIELD equals
+NUMBER, then reduced by min, max, median or sum, or counted), formatted with a Python format spec
 optionally followed by ``*FACTOR`` (``.0f*1000``: seconds shown as ms). The numbers come only
 out of the JSON files that the scripts write (:data:`DATA_FILES`); this module only selects and
 formats them. ``tests/test_docs.py`` runs :func:`differences` (no simulation), so the suite and
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import statistics
 import sys
@@ -110,6 +111,11 @@ def _controller_table(data):
 @renderer("scripts/reproduce_paper.py", "gait_table")
 def _gait_table(data):
   return _script("reproduce_paper").gait_table(_paper_runs(data))
+
+
+@renderer("scripts/reproduce_paper.py", "readings_table")
+def _readings_table(data):
+  return _script("reproduce_paper").readings_table(_paper_runs(data))
 
 
 @renderer("scripts/robustness.py", "table")
@@ -320,10 +326,12 @@ def _walk(data: Any, path: str) -> list[Any]:
 def _value(data: Any, spec: str) -> str:
   words = spec.split(" ")
   if len(words) < 3 or words[0] != "value":
-    raise DocsError(f"not a block name nor 'value [min|max|median|count] PATH FORMAT': {spec!r}")
+    raise DocsError(f"not a block name nor 'value [min|max|median|count|sum] PATH FORMAT': "
+                    f"{spec!r}")
   reduce = None
-  if words[1] in ("min", "max", "median", "count"):
-    reduce = {"min": min, "max": max, "median": statistics.median, "count": len}[words[1]]
+  if words[1] in ("min", "max", "median", "count", "sum"):
+    reduce = {"min": min, "max": max, "median": statistics.median, "count": len,
+              "sum": math.fsum}[words[1]]
     words = words[1:]
   path, fmt = " ".join(words[1:-1]), words[-1]
   values = _walk(data, path)

@@ -36,7 +36,7 @@ REFERENCE = re.compile(
 FORM = re.compile(
     r"status \d+( or \d+)?|±\d+ %|\d-sliding|√2|UTF-8|Reha\w+ \d|P24"
     r"|[<>≤≥] ?[-−]?\d+(,\d{3})*(\.\d+)?(e[-+]?\d+)?"
-    r"|\b(λ1?|ρ|V_M|ξ(_[qh])?|u_nom|k[12]|K[pid]?|Φ|U_[cr]|m|L1|βL1|I|f|rtol|atol|α)"
+    r"|\b(λ1?|ρ|V_M|ξ(_[qh])?|u_nom|τ[12]|k[12]|K[pid]?|Φ|U_[cr]|m|L1|βL1|I|f|rtol|atol|α)"
     r"( = [A-Za-z_]+)* = [-−]?\d+(,\d{3})*(\.\d+)?(e[-+]?\d+)?")
 
 #: Per page, the phrases whose numbers are parameters (inputs, defaults, constants with a
@@ -47,6 +47,7 @@ NOT_RESULTS = {
         "the 90 to 50 degree step",             # the picture's alt text: the scenario's steps
         "the step experiment on 32",            # the quick start's input (--n 32)
         "Fourier fit below 6 Hz",               # Winter's recommended cut-off [choice, source]
+        "condition 10",                         # the paper's finite-time condition
     ],
     "docs/manual.md": [
         "(default 1e-4 s, the paper's sampling period",
@@ -145,6 +146,9 @@ NOT_RESULTS = {
     "docs/paper.md": [
         "1e-4 s RK4",                                  # the physics step and integrator
         "(the paper: \"about 1 s\")",                  # the paper's words
+        "|u| = 1 meaning I_max",                       # the direct reading's saturation
+        "condition 10",                                # the paper's finite-time condition
+        "the equation (13)",                           # the paper's words
         "inside the 1° bar",
         "over each hold's last",
         "1.5 s):",                                     # the hold window
@@ -334,6 +338,8 @@ def test_script_written_tables_are_those_of_their_json():
                             "controller_table"),
                            ("docs/figures/gait_study.md", "scripts/reproduce_paper.py",
                             "gait_table"),
+                           ("docs/figures/readings_table.md", "scripts/reproduce_paper.py",
+                            "readings_table"),
                            ("docs/figures/robustness/robustness.md", "scripts/robustness.py",
                             "table")):
     assert docs_pages.render_block(script, name).strip() == (ROOT / md).read_text().strip(), md

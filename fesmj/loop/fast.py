@@ -5,7 +5,8 @@ numba-compiled loop, bit-identical to :func:`fesmj.loop.simulate.simulate` with
 The Python loop costs about 10 us per physics step in interpreter overhead (controller object,
 command record, input mapping, recording), twice MuJoCo's own step. Here the same pure functions
 the Python path calls (:func:`controllers.base.sliding_variable`,
-:func:`controllers.hosm.prescribed_convergence_step`, :func:`controllers.base.allocate`,
+:func:`controllers.hosm.prescribed_convergence_step` or
+:func:`controllers.hosm.direct_convergence_control`, :func:`controllers.base.allocate`,
 :func:`fesmj.stimulator.recruited_fraction`, :func:`fesmj.stimulator.chemical_rate`) are
 compiled with ``numba.njit`` (no fast-math: the same IEEE operations in the same order) and
 called from one compiled loop, which calls ``mj_step`` through its C address (taken from
@@ -19,7 +20,8 @@ The analytic twin gets the same treatment (its RK4 and semi-implicit Euler are
 :mod:`fesmj.twin.kernel`'s, compiled). The two loops are cached on disk under a key of all the
 source they compile, callees included, and the versions (:mod:`fesmj.jit`), so an edit of any
 law they inline recompiles them. Supported: either backend, a controller with a compiled sample
-(:func:`compiled_sample`: ``hosm`` with the finite-difference y2 and no feedforward), any
+(:func:`compiled_sample`: ``hosm`` in either ``ctrl.form`` with the finite-difference y2 and
+no feedforward), any
 reference and stimulation mode, no external torque. Anything else runs the Python loop
 (:func:`supports` says which); results are the same either way.
 
