@@ -90,18 +90,18 @@ class CoContractionParams:
       source="[choice] quadriceps co-contraction while the hamstrings are driven; as xi_q")
   u_nom: float = quantity(
       1.0, "-", lo=0.0, lo_open=True,
-      source="[paper, value a choice] u_nom of eqs. 11-12, the nominal |u| that maps to I_max; "
+      source="[choice] u_nom of paper eqs. 11-12, the nominal |u| that maps to I_max; "
              "the paper gives no value (../shared/design/REALISM.md section 5). 1 matches the "
              "HOSM saturation |u| <= 1 of paper eq. 8, so the whole control range maps onto "
              "0..I_max")
   tau1: float = quantity(
       1.0, "-", lo=0.0, lo_open=True,
-      source="[paper, value a choice] tau_1 of section IV, the scale of u > 0 (quadriceps) to "
+      source="[choice] tau_1 of the paper's section IV, the scale of u > 0 (quadriceps) to "
              "the normalised current amplitude; the paper gives no value. 1 applies eq. 11 as "
              "printed (and keeps every earlier result bit for bit)")
   tau2: float = quantity(
       1.0, "-", lo=0.0, lo_open=True,
-      source="[paper, value a choice] tau_2 of section IV, the scale of u < 0 (hamstrings), as "
+      source="[choice] tau_2 of the paper's section IV, the scale of u < 0 (hamstrings), as "
              "tau1; 1 applies eq. 12 as printed")
 
   def __post_init__(self):

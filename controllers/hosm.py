@@ -27,10 +27,11 @@ check the law on the double integrator it is made for; the steps scenario shows 
 Levant's 2-sliding law for a plant of relative degree two in u, s'' = phi + gamma u, which is
 what the paper's eqs. 4-7 derive (eq. 7) and what its condition 10 is written for (V_M >
 (Phi + sup|g' g|) / Gamma_m bounds phi against gamma u; Levant 1993, the "algorithm with a
-prescribed law of variation of s" for a relative degree of two). The paper prints eq. 8 and eq. 13 with u
-integrated, and does not say which it ran (REALISM.md section 5); V_M is then the magnitude of u
-(dimensionless) rather than its rate. u is bang-bang in {-V_M, 0, V_M}, so with V_M = 1 the
-current switches between 0 and I_max at the sampling rate.
+prescribed law of variation of s" for a relative degree of two). The paper prints eqs. 8 and
+13 with u integrated, and does not say which it ran (REALISM.md section 5); V_M is then the
+magnitude of u (dimensionless) rather than its rate. u is bang-bang in {-V_M, 0, V_M}, so with
+V_M = 1 the driven muscle's current switches between I_max and its antagonist's xi I_max (or
+0 with xi = 0) at the sampling rate.
 
 Discretisation at the sampling period T (the paper samples at 1e-4 s): y2 is a finite difference
 of s (the paper's choice) or Levant's robust exact differentiator; u is advanced with explicit

@@ -179,7 +179,6 @@ def _readings_figure(runs, scenario: str, panels, title: str, path: Path) -> boo
   """One figure of ``scenario``: a column per reading, a row per panel (``charge``: the
   cumulative charge per muscle; ``zoom``: the currents over :data:`ZOOM_S`, sample by
   sample)."""
-  import numpy as np
   from matplotlib.figure import Figure
 
   from fesmj.outputs.run_files import draw_panel
