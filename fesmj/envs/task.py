@@ -59,12 +59,9 @@ class KneeTask:
     t = np.arange(self.n_total + 1) * self.h
     self.ref = np.array([self.scenario.reference(float(x))[0] for x in t], dtype=float)
     self.nominal = None
-    if options.randomize > 0:
-      from fesmj.sweep.config import SweepConfig, nominal_values
-      self._sweep = SweepConfig(scenario="steps", preset=self.config.preset,
-                                uncertainty=options.randomize,
-                                overrides=tuple(self.config.overrides))
-      self.nominal = nominal_values(self._sweep)
+    if options.randomize > 0:  # the values each draw perturbs: this task's own
+      from fesmj.sweep.config import nominal_of
+      self.nominal = nominal_of(self.plant.params, self.stim)
     m = self.plant.model
     self.n_action = 3 if options.pulse_width_action else 2
     self.n_obs = 3 + options.preview + (6 if options.observe_state else 0)

@@ -18,7 +18,7 @@ import numpy as np
 
 from fesmj.errors import InputError
 
-__all__ = ["PARAMETERS", "SweepConfig", "nominal_values", "check_nominal_run",
+__all__ = ["PARAMETERS", "SweepConfig", "nominal_values", "nominal_of", "check_nominal_run",
            "sample_parameters", "perturbed_values"]
 
 
@@ -77,10 +77,17 @@ def _run_config(cfg: "SweepConfig", values: dict[str, float] | None = None):
 
 def nominal_values(cfg: SweepConfig) -> dict[str, float]:
   """The nominal value of each of :data:`PARAMETERS` under ``cfg``'s preset and overrides, and
-  the bounds of the draws: ``_com_m`` (centre of mass distance, m) and ``_saturation_charge_uc``
-  (recruitment saturation charge, uC)."""
+  the bounds of the draws (:func:`nominal_of`)."""
   config = cfg.run_config()
-  p, s = config.load_plant().params, config.stimulation
+  return nominal_of(config.load_plant().params, config.stimulation)
+
+
+def nominal_of(plant, stim) -> dict[str, float]:
+  """The value of each of :data:`PARAMETERS` in a plant (:class:`~fesmj.plant.params.
+  PlantParams`) and stimulator (:class:`~fesmj.stimulator.StimulationParams`), and the bounds of
+  the draws: ``_com_m`` (centre of mass distance, m) and ``_saturation_charge_uc`` (recruitment
+  saturation charge, uC)."""
+  p, s = plant, stim
   return {"quadriceps.max_force_n": p.quadriceps.max_force_n,
           "hamstrings.max_force_n": p.hamstrings.max_force_n,
           "quadriceps.max_stiffness_n_per_m": p.quadriceps.max_stiffness_n_per_m,
