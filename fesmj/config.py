@@ -125,6 +125,8 @@ class RunConfig:
   sensor: Any = None  # SensorParams, resolved (None: the ideal sensor)
   seed: int = 0  # the sensor noise's seed
   profile: str | None = None  # the loop profile whose settings came before ``overrides``
+  preset_file: str | None = None  # ``--preset FILE``: its absolute path (``preset`` its base)
+  preset_sha256: str | None = None  # and its digest when the run was configured
 
   def __post_init__(self):
     if self.sensor is None:
@@ -150,11 +152,12 @@ class RunConfig:
     from fesmj.stimulator import StimulationParams
 
     _pairs(overrides)  # a mapping, or an error naming it
-    from fesmj.presets import preset_overrides
     from fesmj.profiles import profile_preset
     preset = preset or profile_preset(profile) or "paper"
-    merged = {**preset_overrides(preset), **profile_overrides(profile),
-              **dict(overrides or {})}
+    preset_settings, preset_file, preset_sha256 = _preset_settings(preset)
+    if preset_file is not None:
+      preset = preset_settings.pop(_BASE)
+    merged = {**preset_settings, **profile_overrides(profile), **dict(overrides or {})}
     plant_over, stim_over, scen_over, ctrl_over, sensor_over = split_overrides(
         merged, sections=SECTIONS)
     digest = None
@@ -174,7 +177,8 @@ class RunConfig:
                scenario=ScenarioSpec(scenario, _pairs(scen_over), reference_csv, duration_s,
                                      digest),
                solver=solver, overrides=_pairs(overrides),
-               sensor=SensorParams().with_overrides(sensor_over), seed=seed, profile=profile)
+               sensor=SensorParams().with_overrides(sensor_over), seed=seed, profile=profile,
+               preset_file=preset_file, preset_sha256=preset_sha256)
 
   @property
   def plant_overrides(self) -> dict[str, str]:
@@ -200,7 +204,9 @@ class RunConfig:
                               duration_s=self.scenario.duration_s,
                               reference_sha256=self.scenario.reference_sha256),
                 solver=dataclasses.asdict(self.solver), overrides=dict(self.overrides),
-                sensor=plain(self.sensor), seed=self.seed, profile=self.profile)
+                sensor=plain(self.sensor), seed=self.seed, profile=self.profile,
+                **({} if self.preset_file is None else dict(
+                    preset_file=self.preset_file, preset_sha256=self.preset_sha256)))
 
   @classmethod
   def from_json(cls, data: Mapping[str, Any]) -> "RunConfig":
@@ -224,7 +230,23 @@ class RunConfig:
                  solver=SolverOptions(**data["solver"]),
                  overrides=_pairs(data["overrides"], "run.overrides"),
                  sensor=from_plain(SensorParams(), data.get("sensor", {})),
-                 seed=data.get("seed", 0), profile=data.get("profile"))
+                 seed=data.get("seed", 0), profile=data.get("profile"),
+                 preset_file=data.get("preset_file"), preset_sha256=data.get("preset_sha256"))
     except (KeyError, TypeError, AttributeError) as err:
       raise InputError("config.json run", type(err).__name__ + f" {err}",
                        "the 'run' entry fesmj run --out wrote") from None
+
+
+#: The key under which :func:`_preset_settings` hands back a preset file's base preset.
+_BASE = " base"
+
+
+def _preset_settings(preset: str) -> tuple[dict, str | None, str | None]:
+  """(settings, file, sha256) of ``--preset``: a named preset's settings, or a preset file's
+  (:func:`fesmj.presets.load_preset_file`; its base's name under :data:`_BASE`)."""
+  from fesmj.presets import is_preset_file, load_preset_file, preset_overrides
+  if not is_preset_file(preset):
+    return preset_overrides(preset), None, None
+  from pathlib import Path
+  loaded, digest = load_preset_file(preset)
+  return {**loaded.overrides(), _BASE: loaded.name}, str(Path(preset).resolve()), digest

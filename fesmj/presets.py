@@ -12,6 +12,11 @@
 A preset's settings come before a profile's and the user's ``--set`` (:class:`fesmj.config.
 RunConfig`), so each can still be changed.
 
+A preset file (``--preset FILE``, :func:`load_preset_file`; ``fesmj identify --out`` writes
+one) is a JSON or TOML object ``{"base": NAME, "description": TEXT, "settings": {KEY: {"value":
+VALUE, "source": TEXT}}}``: a named preset and dotted settings applied after its own, each with
+its source.
+
 May use: :mod:`fesmj.errors`.
 """
 
@@ -21,7 +26,8 @@ import dataclasses
 
 from fesmj.errors import InputError
 
-__all__ = ["Preset", "PRESETS", "preset_overrides", "preset_body"]
+__all__ = ["Preset", "PRESETS", "preset_overrides", "preset_body", "load_preset_file",
+           "is_preset_file"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,3 +150,46 @@ def preset_body(name: str) -> str:
   if name not in PRESETS:
     raise InputError("preset", name, f"one of {', '.join(PRESETS)}")
   return PRESETS[name].body
+
+
+def is_preset_file(name: str | None) -> bool:
+  """Whether ``--preset`` names a file (not a preset name): a .json or .toml name or a path."""
+  import os
+  return (name is not None and name not in PRESETS
+          and (name.endswith((".json", ".toml")) or os.sep in name))
+
+
+def load_preset_file(path: str) -> tuple[Preset, str]:
+  """(the preset, the file's sha256) of a preset file (module docstring): named as its base, with
+  the base's settings then the file's. Raises InputError naming the file and what is wrong; the
+  base must be a named preset."""
+  import hashlib
+  import json
+  import tomllib
+  from pathlib import Path
+  try:
+    data = Path(path).read_bytes()
+  except OSError as err:
+    raise InputError("--preset", path, f"a readable preset file ({err.strerror})") from None
+  try:
+    text = data.decode("utf-8")
+    content = tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
+  except (UnicodeDecodeError, ValueError) as err:
+    raise InputError("--preset", path, f"a JSON or TOML preset file ({err})") from None
+  if not isinstance(content, dict) or content.get("base") not in PRESETS:
+    raise InputError(f"{path} base", content.get("base") if isinstance(content, dict) else
+                     content, f"one of {', '.join(PRESETS)}")
+  settings = content.get("settings", {})
+  if not isinstance(settings, dict):
+    raise InputError(f"{path} settings", settings, "an object of KEY: {value, source}")
+  rows = []
+  for key, entry in settings.items():
+    if not (isinstance(entry, dict) and "value" in entry and isinstance(entry.get("source"), str)
+            and entry["source"].strip()):
+      raise InputError(f"{path} settings.{key}", entry, "an object {\"value\": VALUE, "
+                       "\"source\": TEXT} (every setting says where it comes from)")
+    rows.append((str(key), str(entry["value"]), entry["source"]))
+  preset = Preset(name=content["base"], body=PRESETS[content["base"]].body,
+                  description=f"{Path(path).name}: {content.get('description', '')}",
+                  settings=PRESETS[content["base"]].settings + tuple(rows))
+  return preset, hashlib.sha256(data).hexdigest()

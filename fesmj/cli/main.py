@@ -9,6 +9,9 @@
                 [--scheduler ADDRESS] [--seed S] [--controller NAME] [--disturbance-nm A]
     fesmj bench [--json] [--steps N] [--rounds R] [--no-scenario]
     fesmj list
+    fesmj record PROTOCOL FILE.csv [--preset NAME|FILE] [--set KEY=VALUE ...] [--seed S]
+    fesmj identify RECORDING.csv [...] --fit KEY[,KEY...] [--preset NAME|FILE] [--json]
+                   [--out DIR]
 
 Errors in the input print one line, ``fesmj: error: ...``, and exit with status 2 (so does an
 output file that cannot be written: a full disk, a folder in the way); a diverging simulation
@@ -19,8 +22,8 @@ traceback and still writes its ``--out`` folder; a command whose only output was
 (``fesmj list``) then exits with 141, as a shell reports a command ended by a closed pipe.
 
 One module per verb (:mod:`fesmj.cli.run`, ``compare``, ``render``, ``sweep``, ``bench``,
-``listing``), each with ``add_parser(sub)`` and ``run(args) -> status``; shared option helpers in
-:mod:`fesmj.cli.options`. The command line calls only public names of the library.
+``listing``, ``validate``, ``record``, ``identify``), each with ``add_parser(sub)`` and
+``run(args) -> status``; shared option helpers in :mod:`fesmj.cli.options`. The command line calls only public names of the library.
 
 May use: every fesmj module and :mod:`controllers` (the command line is the top layer: it
 resolves names), through their public names.
@@ -33,7 +36,7 @@ import errno
 import sys
 from typing import Sequence
 
-from fesmj.cli import bench, compare, listing, render, run, sweep, validate
+from fesmj.cli import bench, compare, identify, listing, record, render, run, sweep, validate
 from fesmj.cli.options import Parser, detach_stdout, restore_interrupt_handler
 from fesmj.errors import FesmjError, GLUnavailable, InputError, SimulationError
 
@@ -41,7 +44,7 @@ __all__ = ["main"]
 
 #: The verbs, in the order ``fesmj --help`` lists them.
 VERBS = {"compare": compare, "run": run, "render": render, "bench": bench, "sweep": sweep,
-         "list": listing, "validate": validate}
+         "list": listing, "validate": validate, "record": record, "identify": identify}
 
 
 def _build_parser() -> argparse.ArgumentParser:

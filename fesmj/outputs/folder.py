@@ -54,7 +54,9 @@ COMPARE_NAMES = ("comparison.csv", "config.json", "comparison.png", "metrics.jso
 #: (:data:`fesmj.validation.protocols.PROTOCOLS`).
 VALIDATE_NAMES = ("validation.json", "pendulum.png", "isometric_timing.png",
                   "force_frequency.png", "force_velocity.png", "fatigue.png", "emd.png")
-OUTPUT_NAMES = frozenset(RUN_NAMES + COMPARE_NAMES + VALIDATE_NAMES)
+#: ``fesmj identify --out``: the fitted preset file, the data against the fit, the report.
+IDENTIFY_NAMES = ("preset.json", "fit.png", "report.json")
+OUTPUT_NAMES = frozenset(RUN_NAMES + COMPARE_NAMES + VALIDATE_NAMES + IDENTIFY_NAMES)
 #: Files fesmj sweep writes into its folder (:mod:`fesmj.sweep`).
 SWEEP_NAMES = frozenset(("runs.csv", "summary.json", "sweep.png"))
 #: The kinds of output folder, their files, and how a message names a folder of each.

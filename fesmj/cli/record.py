@@ -1,0 +1,75 @@
+"""``fesmj record``: a recording made by fesmj itself (:mod:`fesmj.identify.protocols`), to test
+identification on a knee whose parameters are known.
+
+May use: every fesmj module and :mod:`controllers` (the command line is the top layer: it
+resolves names), through their public names.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from fesmj.cli.options import add_overrides, float_arg, int_arg, positive_float
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+  from fesmj.identify.protocols import PROTOCOLS, TORQUE_NOISE_NM
+  from fesmj.plant.params import PRESET_NAMES
+  rec = sub.add_parser(
+      "record", help="write a recording (CSV) of a protocol simulated by fesmj, with noise",
+      description="Simulates a protocol (" + "; ".join(f"{k}: {v}" for k, v in PROTOCOLS.items())
+                  + ") and writes what was delivered and measured, with the sensor's noise, as a "
+                  "recording fesmj identify reads.")
+  rec.add_argument("protocol", help=f"one of {', '.join(PROTOCOLS)}")
+  rec.add_argument("out", metavar="FILE.csv", help="the recording to write")
+  rec.add_argument("--preset", default=None,
+                   help=f"plant preset: {', '.join(PRESET_NAMES)} or a preset FILE (default paper)")
+  add_overrides(rec, "a plant or stim.* setting of the recorded knee, or sensor.* (repeatable)")
+  rec.add_argument("--sensor", default="goniometer",
+                   help="the angle sensor whose noise the recording carries (default goniometer; "
+                        "ideal: none)")
+  rec.add_argument("--torque-noise-nm", type=float_arg("--torque-noise-nm"),
+                   default=TORQUE_NOISE_NM,
+                   help=f"SD of the torque noise, N m (default {TORQUE_NOISE_NM:g})")
+  rec.add_argument("--seed", type=int_arg("--seed", "an integer >= 0"), default=0,
+                   help="seed of the noise (default 0)")
+  rec.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
+  rec.add_argument("--duration-s", type=positive_float("--duration-s"), default=None,
+                   help="length in s (default: the protocol's)")
+  rec.add_argument("--timestep-s", type=positive_float("--timestep-s"), default=None,
+                   help="physics step in s (default: the MJCF's 1e-4)")
+
+
+def run(args) -> int:
+  from pathlib import Path
+
+  from fesmj.config import RunConfig, SolverOptions, parse_override_args
+  from fesmj.errors import InputError
+  from fesmj.identify.model import BACKENDS
+  from fesmj.identify.protocols import make_recording
+  from fesmj.identify.recording import recording_bytes
+  from fesmj.outputs.files import atomic_write
+  overrides = {"sensor.kind": args.sensor, **parse_override_args(args.overrides)}
+  if args.backend not in BACKENDS:
+    raise InputError("--backend", args.backend, f"one of {', '.join(BACKENDS)}")
+  config = RunConfig.parse(overrides, preset=args.preset, seed=args.seed,
+                           solver=SolverOptions(backend=args.backend,
+                                                timestep_s=args.timestep_s))
+  header = {"command": " ".join(["fesmj", "record", *sys.argv[2:]]),
+            "preset": args.preset or "paper",
+            **{f"set.{k}": v for k, v in parse_override_args(args.overrides).items()}}
+  recording = make_recording(args.protocol, config, backend=args.backend,
+                             duration_s=args.duration_s, torque_noise_nm=args.torque_noise_nm,
+                             name=Path(args.out).name, header=header)
+  path = Path(args.out)
+  if not path.parent.is_dir():
+    raise InputError("FILE.csv", args.out, "a file in an existing folder")
+  try:
+    atomic_write(path, lambda f: f.write(recording_bytes(recording)))
+  except OSError as err:
+    raise InputError("FILE.csv", args.out, f"a file fesmj can write ({err.strerror})") from None
+  print(f"fesmj record: {args.protocol} ({recording.kind} knee, {len(recording.time_s)} samples, "
+        f"{recording.duration_s:g} s) -> {path}")
+  return 0

@@ -1,0 +1,223 @@
+"""A recording of a knee: what was delivered and what was measured, read and checked.
+
+The file is a CSV. Its header lines ``# KEY=VALUE`` (before the column names) describe the
+experiment; then the columns:
+
+* ``time_s`` (s): strictly increasing sample times;
+* ``current_q_ma``, ``current_h_ma`` (mA), ``pulse_width_us`` (us): the stimulation the
+  stimulator *delivered*, held from each sample to the next (zero-order hold, the loop's own
+  convention, :mod:`fesmj.loop.simulate`);
+* what was measured: ``angle_deg`` (knee flexion, deg) of a free knee, or ``torque_nm`` (knee
+  extension moment, N m, extension positive) of a knee held isometric by a dynamometer.
+
+Header keys fesmj reads (others are kept as notes, e.g. what ``fesmj record`` made it from):
+``kind`` (``free`` or ``isometric``; default: ``isometric`` when there is a ``torque_nm``
+column), ``initial_angle_deg`` (a free knee's angle at rest at the first sample; default the
+first measured angle), ``knee_angle_deg`` (an isometric knee's angle; default 90),
+``angle_noise_sd_deg`` and ``torque_noise_sd_nm`` (the measurement noise, which weighs the
+recording's residual; when absent the fit estimates it from its own residual).
+
+:func:`read_recording` refuses, in one :class:`~fesmj.errors.InputError` naming the file, the
+column and the row: a missing column, a value that is not a finite number, time that does not
+increase, and a stimulation the stimulator could not deliver (:func:`fesmj.stimulator.
+check_command` against the run's :class:`~fesmj.stimulator.StimulationParams`).
+
+May use: :mod:`fesmj.errors`, :mod:`fesmj.stimulator`, :mod:`fesmj.outputs`, numpy.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from fesmj.errors import InputError
+
+__all__ = ["Recording", "read_recording", "recording_bytes", "STIMULATION_COLUMNS",
+           "MEASURED_COLUMNS", "KINDS"]
+
+#: The delivered stimulation, held from each sample to the next.
+STIMULATION_COLUMNS = ("current_q_ma", "current_h_ma", "pulse_width_us")
+#: What a recording may have measured, with the unit of each.
+MEASURED_COLUMNS = {"angle_deg": "deg", "torque_nm": "N m"}
+#: The experiments a recording can be of: a free knee (the angle) or an isometric one (torque).
+KINDS = ("free", "isometric")
+
+
+@dataclasses.dataclass(frozen=True)
+class Recording:
+  """One recording (module docstring). Arrays have one value per sample, shape (N,).
+
+  Attributes:
+    name: the file's name (or a label), for messages and reports.
+    time_s, current_q_ma, current_h_ma, pulse_width_us: the samples' times and stimulation.
+    measured: column name -> (N,) measured values (``angle_deg`` and/or ``torque_nm``).
+    kind: ``free`` or ``isometric``.
+    initial_angle_deg: a free knee's angle at the first sample (at rest).
+    knee_angle_deg: an isometric knee's fixed angle.
+    noise_sd: column name -> the measurement noise's SD (in its unit) where the header gives it.
+    header: every ``# KEY=VALUE`` of the file, as text.
+    sha256: the file's digest (None for a recording made in memory).
+  """
+
+  name: str
+  time_s: np.ndarray
+  current_q_ma: np.ndarray
+  current_h_ma: np.ndarray
+  pulse_width_us: np.ndarray
+  measured: Mapping[str, np.ndarray]
+  kind: str = "free"
+  initial_angle_deg: float = 90.0
+  knee_angle_deg: float = 90.0
+  noise_sd: Mapping[str, float] = dataclasses.field(default_factory=dict)
+  header: Mapping[str, str] = dataclasses.field(default_factory=dict)
+  sha256: str | None = None
+
+  def __post_init__(self):
+    for f in dataclasses.fields(self):
+      value = getattr(self, f.name)
+      if isinstance(value, np.ndarray):
+        value.setflags(write=False)
+    for value in self.measured.values():
+      value.setflags(write=False)
+
+  @property
+  def duration_s(self) -> float:
+    return float(self.time_s[-1] - self.time_s[0])
+
+  @property
+  def channels(self) -> tuple[str, ...]:
+    """The measured columns the fit compares: the angle of a free knee, the torque of an
+    isometric one."""
+    return ("angle_deg",) if self.kind == "free" else ("torque_nm",)
+
+
+def _number(text: str, field: str) -> float:
+  try:
+    value = float(text)
+  except ValueError:
+    raise InputError(field, text, "a number") from None
+  if not math.isfinite(value):
+    raise InputError(field, text, "a finite number")
+  return value
+
+
+def read_recording(path: str | Path, stim: Any) -> Recording:
+  """The recording in CSV file ``path`` (module docstring), checked against the stimulator
+  ``stim`` (:class:`fesmj.stimulator.StimulationParams`: the largest current, pulse width, duty
+  cycle and charge it can deliver). Raises InputError naming the file, column and row."""
+  path = Path(path)
+  try:
+    data = path.read_bytes()
+  except OSError as err:
+    raise InputError("recording", str(path), f"a readable CSV file ({err.strerror})") from None
+  return parse_recording(data, path.name, stim, sha256=hashlib.sha256(data).hexdigest())
+
+
+def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = None) -> Recording:
+  """:func:`read_recording` of a file's bytes ``data``; ``name`` names it in errors."""
+  from fesmj.stimulator import StimulationCommand, check_command
+  try:
+    text = data.decode("utf-8")
+  except UnicodeDecodeError:
+    raise InputError(name, "(binary data)", "a UTF-8 CSV file") from None
+  lines = text.splitlines()
+  header: dict[str, str] = {}
+  body_start = 0
+  for body_start, line in enumerate(lines):
+    if not line.startswith("#"):
+      break
+    key, sep, value = line[1:].partition("=")
+    if sep:
+      header[key.strip()] = value.strip()
+  else:
+    body_start = len(lines)
+  rows = list(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
+  if not rows:
+    raise InputError(name, "(no columns)", "a CSV with a header row: time_s, "
+                     f"{', '.join(STIMULATION_COLUMNS)} and angle_deg or torque_nm")
+  columns = [c.strip() for c in rows[0]]
+  for needed in ("time_s", *STIMULATION_COLUMNS):
+    if needed not in columns:
+      raise InputError(f"{name} columns", ",".join(columns), f"a column {needed!r} (needed: "
+                       f"time_s, {', '.join(STIMULATION_COLUMNS)} and angle_deg or torque_nm)")
+  measured_names = [c for c in MEASURED_COLUMNS if c in columns]
+  if not measured_names:
+    raise InputError(f"{name} columns", ",".join(columns),
+                     "a measured column: angle_deg (free knee) or torque_nm (isometric)")
+  wanted = ("time_s", *STIMULATION_COLUMNS, *measured_names)
+  index = {c: columns.index(c) for c in wanted}
+  values = {c: np.empty(len(rows) - 1) for c in wanted}
+  for r, row in enumerate(rows[1:]):
+    line = body_start + r + 2  # the file's line number (1-based, after the column names)
+    for c in wanted:
+      if index[c] >= len(row):
+        raise InputError(f"{name} line {line}", ",".join(row), f"a value in every column "
+                         f"({len(columns)} columns)")
+      values[c][r] = _number(row[index[c]].strip(), f"{name} line {line} {c}")
+  t = values["time_s"]
+  if len(t) < 2:
+    raise InputError(f"{name} rows", len(t), "at least two samples")
+  steps = np.diff(t)
+  if not np.all(steps > 0):
+    bad = int(np.argmax(~(steps > 0)))
+    raise InputError(f"{name} line {body_start + bad + 3} time_s", float(t[bad + 1]),
+                     f"a time after the previous sample's {t[bad]:g} s (time must increase)")
+  for r in range(len(t)):
+    command = StimulationCommand(values["current_q_ma"][r], values["current_h_ma"][r],
+                                 values["pulse_width_us"][r])
+    try:
+      check_command(command, stim, float(t[r]))
+    except InputError as err:
+      column = err.field.removeprefix("command.")
+      raise InputError(f"{name} line {body_start + r + 2} {column}", err.value,
+                       f"{err.allowed}: what the stimulator can deliver (stim.*)") from None
+  kind = header.get("kind", "isometric" if "torque_nm" in measured_names else "free")
+  if kind not in KINDS:
+    raise InputError(f"{name} kind", kind, f"one of {', '.join(KINDS)}")
+  channel = "angle_deg" if kind == "free" else "torque_nm"
+  if channel not in measured_names:
+    raise InputError(f"{name} columns", ",".join(columns), f"a {channel} column for a {kind} "
+                     "knee")
+  noise = {}
+  for column, key in (("angle_deg", "angle_noise_sd_deg"), ("torque_nm", "torque_noise_sd_nm")):
+    if key in header:
+      noise[column] = _number(header[key], f"{name} {key}")
+      if noise[column] <= 0:
+        raise InputError(f"{name} {key}", noise[column], "a noise SD > 0")
+  initial = (_number(header["initial_angle_deg"], f"{name} initial_angle_deg")
+             if "initial_angle_deg" in header else
+             float(values["angle_deg"][0]) if "angle_deg" in values else 90.0)
+  knee = (_number(header["knee_angle_deg"], f"{name} knee_angle_deg")
+          if "knee_angle_deg" in header else 90.0)
+  return Recording(name=name, time_s=t, current_q_ma=values["current_q_ma"],
+                   current_h_ma=values["current_h_ma"], pulse_width_us=values["pulse_width_us"],
+                   measured={c: values[c] for c in measured_names}, kind=kind,
+                   initial_angle_deg=initial, knee_angle_deg=knee, noise_sd=noise, header=header,
+                   sha256=sha256)
+
+
+def recording_bytes(recording: Recording) -> bytes:
+  """The CSV of ``recording`` (header lines, then the columns, 12 significant digits), which
+  :func:`read_recording` reads back."""
+  from fesmj.outputs.files import csv_bytes
+  header = dict(recording.header)
+  header.update(kind=recording.kind)
+  if recording.kind == "free":
+    header["initial_angle_deg"] = f"{recording.initial_angle_deg:.12g}"
+  else:
+    header["knee_angle_deg"] = f"{recording.knee_angle_deg:.12g}"
+  for column, key in (("angle_deg", "angle_noise_sd_deg"), ("torque_nm", "torque_noise_sd_nm")):
+    if column in recording.noise_sd:
+      header[key] = f"{recording.noise_sd[column]:.12g}"
+  lines = "".join(f"# {k}={v}\n" for k, v in header.items())
+  columns = {"time_s": recording.time_s, "current_q_ma": recording.current_q_ma,
+             "current_h_ma": recording.current_h_ma, "pulse_width_us": recording.pulse_width_us,
+             **recording.measured}
+  return lines.encode() + csv_bytes(columns)

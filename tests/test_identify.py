@@ -1,0 +1,241 @@
+"""fesmj identify and fesmj record (issue 15): recovery of a known knee from its own recordings,
+the identifiability report, malformed recordings, interrupted fits and the fitted preset file.
+
+The knee recorded differs from the paper preset in five parameters, each by a different factor
+(so that two swapped slots fail): F0 x1.2, K0 x0.8, U_c x1.15, U_r x0.75, Q_th x1.25.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from fesmj.cli import main
+
+TRUTH = {"quadriceps.max_force_n": 1200.0, "quadriceps.max_stiffness_n_per_m": 8000.0,
+         "stim.contraction_rate_per_s": 34.5, "stim.relaxation_rate_per_s": 11.25,
+         "stim.threshold_charge_uc": 7.5}
+START = {"quadriceps.max_force_n": 1000.0, "quadriceps.max_stiffness_n_per_m": 1e4,
+         "stim.contraction_rate_per_s": 30.0, "stim.relaxation_rate_per_s": 15.0,
+         "stim.threshold_charge_uc": 6.0}
+FIVE = ",".join(TRUTH)
+
+
+def _sets(values):
+  return [a for k, v in values.items() for a in ("--set", f"{k}={v!r}")]
+
+
+def _record(tmp_path, protocol, *extra, name=None):
+  path = tmp_path / (name or f"{protocol}.csv")
+  assert main(["record", protocol, str(path), *_sets(TRUTH), *extra]) == 0
+  return path
+
+
+def _identify_json(capsys, *argv):
+  capsys.readouterr()
+  assert main(["identify", *argv, "--json"]) == 0
+  return json.loads(capsys.readouterr().out)
+
+
+def test_start_differs_from_truth_by_10_to_30_percent():
+  from fesmj.config import RunConfig
+  config = RunConfig.parse({}, preset="paper")
+  assert config.plant.quadriceps.max_force_n == START["quadriceps.max_force_n"]
+  assert config.stimulation.threshold_charge_uc == START["stim.threshold_charge_uc"]
+  for key, value in TRUTH.items():
+    assert 0.1 <= abs(value / START[key] - 1) <= 0.3, key
+
+
+def test_noisy_recording_recovers_each_within_5_percent_and_its_interval_covers(tmp_path,
+                                                                                capsys):
+  # Seed 1: a 95 % interval misses its truth one time in twenty, so five of them all cover in
+  # about 77 % of seeds; the slow test below counts coverage over several seeds.
+  path = _record(tmp_path, "twitches", "--seed", "1")
+  out = _identify_json(capsys, str(path), "--fit", FIVE)
+  assert out["keys"] == list(TRUTH)
+  for key, truth in TRUTH.items():
+    e = out["estimates"][key]
+    assert abs(e["value"] / truth - 1) < 0.05, (key, e)
+    assert e["ci95"][0] <= truth <= e["ci95"][1], (key, e)
+    assert e["identifiable"] and not e["at_bound"]
+  rms = out["residual_rms"][path.name]["torque_nm"]
+  assert 0.18 < rms < 0.22  # the recording's 0.2 N m noise, no more: the fit reached the data
+  corr = np.array(out["correlation"])
+  assert corr.shape == (5, 5) and np.allclose(np.diag(corr), 1.0)
+  assert out["warnings"] == []
+
+
+def test_noise_free_recording_recovers_each_within_half_a_percent(tmp_path, capsys):
+  path = _record(tmp_path, "twitches", "--sensor", "ideal", "--torque-noise-nm", "0")
+  out = _identify_json(capsys, str(path), "--fit", FIVE)
+  for key, truth in TRUTH.items():
+    assert abs(out["estimates"][key]["value"] / truth - 1) < 0.005, key
+
+
+def test_free_knee_multisine_on_both_backends_recovers_without_noise(tmp_path, capsys):
+  # A coarse 1 ms step on both sides: the replay is exact at any step the recording shares.
+  for backend in ("analytic", "mujoco"):
+    path = _record(tmp_path, "multisine", "--sensor", "ideal", "--timestep-s", "1e-3",
+                   "--duration-s", "2", "--backend", backend, name=f"ms_{backend}.csv")
+    out = _identify_json(capsys, str(path), "--fit", FIVE, "--timestep-s", "1e-3",
+                         "--backend", backend)
+    for key, truth in TRUTH.items():
+      e = out["estimates"][key]
+      if key == "stim.relaxation_rate_per_s":  # the current never stops: U_r never acts
+        assert e["identifiable"] is False and e["ci95"] is None, backend
+      else:
+        assert abs(e["value"] / truth - 1) < 0.005, (backend, key)
+        assert e["identifiable"], (backend, key)
+
+
+def test_a_parameter_the_recording_cannot_inform_is_reported_not_identifiable(tmp_path, capsys):
+  path = _record(tmp_path, "isometric_timing")  # quadriceps only: the hamstrings never act
+  out = _identify_json(capsys, str(path), "--fit", "quadriceps.max_force_n,hamstrings.max_force_n")
+  ham = out["estimates"]["hamstrings.max_force_n"]
+  assert ham["identifiable"] is False and ham["ci95"] is None
+  assert out["estimates"]["quadriceps.max_force_n"]["identifiable"] is True
+  assert any(w.startswith("hamstrings.max_force_n: not identifiable") for w in out["warnings"])
+  capsys.readouterr()
+  assert main(["identify", str(path), "--fit", "hamstrings.max_force_n"]) == 0
+  assert "NOT IDENTIFIABLE" in capsys.readouterr().out
+
+
+def test_an_estimate_held_at_its_bound_is_reported(tmp_path, capsys):
+  path = _record(tmp_path, "isometric_timing")
+  out = _identify_json(capsys, str(path), "--fit", "quadriceps.max_force_n",
+                       "--bound", "quadriceps.max_force_n=900,1100")
+  e = out["estimates"]["quadriceps.max_force_n"]
+  assert e["at_bound"] is True and e["value"] == pytest.approx(1100, rel=1e-6)
+  assert any("at its upper bound 1100" in w for w in out["warnings"])
+
+
+def _csv(rows, header="time_s,current_q_ma,current_h_ma,pulse_width_us,torque_nm"):
+  return header + "\n" + "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("text, field", [
+    (_csv(["0,0,0,300,0", "0.001,0,0,300,0"],
+          "time_s,current_q_ma,pulse_width_us,torque_nm"), "columns"),
+    (_csv(["0,0,0,300,0", "0.002,0,0,300,0", "0.001,0,0,300,0"]), "line 4 time_s"),
+    (_csv(["0,0,0,300,0", "0.001,nan,0,300,0"]), "line 3 current_q_ma"),
+    (_csv(["0,0,0,300,0", "0.001,250,0,300,0"]), "line 3 current_q_ma"),
+    (_csv(["0,0,0,300,0", "0.001,0,0,600,0"]), "line 3 pulse_width_us"),
+])
+def test_a_malformed_recording_is_a_one_line_error(tmp_path, capsys, text, field):
+  path = tmp_path / "bad.csv"
+  path.write_text(text)
+  capsys.readouterr()
+  assert main(["identify", str(path), "--fit", "quadriceps.max_force_n"]) == 2
+  err = capsys.readouterr().err
+  assert len(err.strip().splitlines()) == 1 and err.startswith("fesmj: error: bad.csv")
+  assert field in err
+
+
+def test_an_interrupted_fit_leaves_no_preset(tmp_path, monkeypatch, capsys):
+  from fesmj.identify import model
+  path = _record(tmp_path, "emd")
+  calls = []
+  real = model.predict
+
+  def interrupted(recording, config, **kw):
+    calls.append(1)
+    if len(calls) > 3:
+      raise KeyboardInterrupt
+    return real(recording, config, **kw)
+  monkeypatch.setattr(model, "predict", interrupted)
+  out = tmp_path / "fit"
+  assert main(["identify", str(path), "--fit", "quadriceps.max_force_n", "--out", str(out)]) == 130
+  assert len(calls) == 4
+  assert not (out / "preset.json").exists() and not out.exists()
+
+
+def test_the_fitted_preset_reruns_and_config_names_it(tmp_path, capsys):
+  import hashlib
+  path = _record(tmp_path, "emd")
+  out = tmp_path / "fit"
+  assert main(["identify", str(path), "--fit", "quadriceps.max_force_n", "--set",
+               "stim.threshold_charge_uc=7.5", "--out", str(out)]) == 0
+  preset = out / "preset.json"
+  content = json.loads(preset.read_text())
+  fitted = float(content["settings"]["quadriceps.max_force_n"]["value"])
+  # Only F0 is fitted, the other four stay wrong: F0 moves towards the truth, not onto it.
+  assert content["base"] == "paper" and 1100 < fitted < 1300
+  assert (out / "fit.png").stat().st_size > 1000 and (out / "report.json").exists()
+  run_dir = tmp_path / "run"
+  assert main(["run", "steps", "--preset", str(preset), "--duration-s", "0.05",
+               "--out", str(run_dir), "--no-plots"]) == 0
+  run = json.loads((run_dir / "config.json").read_text())["run"]
+  assert run["preset_file"] == str(preset.resolve())
+  assert run["preset_sha256"] == hashlib.sha256(preset.read_bytes()).hexdigest()
+  assert run["plant"]["quadriceps"]["max_force_n"] == fitted
+  assert run["stimulation"]["threshold_charge_uc"] == 7.5
+  assert main(["run", "--config", str(run_dir / "config.json"), "--out",
+               str(tmp_path / "rerun"), "--no-plots"]) == 0
+  assert ((tmp_path / "rerun" / "timeseries.csv").read_bytes()
+          == (run_dir / "timeseries.csv").read_bytes())
+
+
+def test_preset_files_in_json_and_toml_load_alike_and_need_a_source(tmp_path):
+  from fesmj.config import RunConfig
+  from fesmj.errors import InputError
+  (tmp_path / "p.json").write_text(json.dumps({"base": "physio", "settings": {
+      "quadriceps.max_force_n": {"value": "1111", "source": "[test] a value"}}}))
+  (tmp_path / "p.toml").write_text('base = "physio"\n[settings."quadriceps.max_force_n"]\n'
+                                   'value = "1111"\nsource = "[test] a value"\n')
+  a = RunConfig.parse({}, preset=str(tmp_path / "p.json"))
+  b = RunConfig.parse({}, preset=str(tmp_path / "p.toml"))
+  physio = RunConfig.parse({}, preset="physio")
+  assert a.plant == b.plant and a.plant.quadriceps.max_force_n == 1111.0
+  assert a.stimulation == physio.stimulation and a.preset == "physio"
+  assert a.plant.hamstrings == physio.plant.hamstrings
+  (tmp_path / "q.json").write_text(json.dumps({"base": "paper", "settings": {
+      "quadriceps.max_force_n": {"value": "1111"}}}))
+  with pytest.raises(InputError, match="settings.quadriceps.max_force_n"):
+    RunConfig.parse({}, preset=str(tmp_path / "q.json"))
+  (tmp_path / "r.json").write_text(json.dumps({"base": "nobody"}))
+  with pytest.raises(InputError, match="base"):
+    RunConfig.parse({}, preset=str(tmp_path / "r.json"))
+
+
+def test_a_recording_round_trips_and_its_noise_follows_the_seed(tmp_path):
+  from fesmj.config import RunConfig
+  from fesmj.identify.protocols import make_recording
+  from fesmj.identify.recording import parse_recording, recording_bytes
+  config = RunConfig.parse({"sensor.kind": "goniometer"}, preset="paper", seed=7)
+  rec = make_recording("pendulum", config, backend="analytic", duration_s=1.0)
+  again = parse_recording(recording_bytes(rec), "r.csv", config.stimulation)
+  assert np.allclose(again.measured["angle_deg"], rec.measured["angle_deg"], rtol=1e-11)
+  assert again.kind == "free" and again.initial_angle_deg == 0.0
+  assert again.noise_sd["angle_deg"] == pytest.approx(math.hypot(0.2, 0.1 / math.sqrt(12)))
+  other = make_recording("pendulum", RunConfig.parse({"sensor.kind": "goniometer"},
+                                                     preset="paper", seed=8),
+                         backend="analytic", duration_s=1.0)
+  same = make_recording("pendulum", config, backend="analytic", duration_s=1.0)
+  assert np.array_equal(same.measured["angle_deg"], rec.measured["angle_deg"])
+  assert not np.array_equal(other.measured["angle_deg"], rec.measured["angle_deg"])
+  steps = np.round(rec.measured["angle_deg"] / 0.1)
+  assert np.allclose(rec.measured["angle_deg"], 0.1 * steps)  # the goniometer's resolution
+
+
+def test_identify_refuses_settings_a_replay_does_not_take(tmp_path, capsys):
+  path = _record(tmp_path, "emd")
+  for bad in (["--set", "stim.device=rehastim2"], ["--set", "sensor.kind=imu"],
+              ["--fit", "stim.recruitment"]):
+    argv = ["identify", str(path), "--fit", "quadriceps.max_force_n", *bad]
+    assert main(argv) == 2, bad
+    assert len(capsys.readouterr().err.strip().splitlines()) == 1
+
+
+@pytest.mark.slow
+def test_slow_intervals_cover_the_truth_in_most_seeds(tmp_path, capsys):
+  covered, total = 0, 0
+  for seed in range(6):
+    path = _record(tmp_path, "twitches", "--seed", str(seed), name=f"t{seed}.csv")
+    out = _identify_json(capsys, str(path), "--fit", FIVE)
+    for key, truth in TRUTH.items():
+      e = out["estimates"][key]
+      assert abs(e["value"] / truth - 1) < 0.05, (seed, key)
+      covered += e["ci95"][0] <= truth <= e["ci95"][1]
+      total += 1
+  assert covered / total >= 0.8  # 95 % expected; 30 intervals, so a margin for chance
