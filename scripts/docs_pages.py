@@ -40,7 +40,7 @@ SCRIPTS = ROOT / "scripts"
 #: The pages that may hold generated blocks.
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
-         "docs/physiology.md", "docs/fatigue.md")
+         "docs/physiology.md", "docs/fatigue.md", "docs/identification.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -55,6 +55,7 @@ DATA_FILES = {
     "scripts/reproduce_paper.py": "docs/figures/results.json",
     "scripts/robustness.py": "docs/figures/robustness/robustness.json",
     "scripts/fatigue_study.py": "docs/data/fatigue_study.json",
+    "scripts/identify_study.py": "docs/data/identify_study.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"
@@ -100,6 +101,11 @@ def _paper_runs(data) -> dict:
     run = None if "failed" in metrics else types.SimpleNamespace(metrics=metrics)
     runs[tuple(key.split(" | "))] = (run, metrics.get("failed"))
   return runs
+
+
+@renderer("scripts/identify_study.py", "table")
+def _identify_table(data):
+  return _script("identify_study").table(data["results"])
 
 
 @renderer("scripts/reproduce_paper.py", "controller_table")

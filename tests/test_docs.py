@@ -49,6 +49,7 @@ NOT_RESULTS = {
         "Fourier fit below 6 Hz",               # Winter's recommended cut-off [choice, source]
     ],
     "docs/manual.md": [
+        "prints each estimate with its 95 % interval",  # fesmj identify's interval level
         "(default 1e-4 s, the paper's sampling period",
         "130° for 1–4 s, 50° for 6–9 s, 90° otherwise",  # the paper's steps (the reference)
         "| 12 s |",                                   # scenario durations (inputs)
@@ -215,6 +216,12 @@ NOT_RESULTS = {
         "minimum 0.2 exhausted",
         "left at rest at 90°",                            # the rest angle
         "say 5° RMS",                                     # a bar the page says is unusable
+    ],
+    "docs/identification.md": [
+        "95 %",                                        # the intervals' level (the issue's)
+        "everything at a 1 ms step",                   # the study's step (an input)
+        "recovered within 5 % and",                    # the issue's recovery bars
+        "(within 0.5 % without noise",
     ],
 }
 

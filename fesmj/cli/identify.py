@@ -20,9 +20,9 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub) -> None:
   from fesmj.plant.params import PRESET_NAMES
   ident = sub.add_parser(
-      "identify", help="fit plant and muscle parameters to recordings (CSV), with 95 % intervals",
+      "identify", help="fit plant and muscle parameters to recordings (CSV), with 95 %% intervals",
       description="Replays each recording's delivered stimulation on the knee, fits the --fit "
-                  "parameters by bounded least squares, and prints each estimate with its 95 % "
+                  "parameters by bounded least squares, and prints each estimate with its 95 %% "
                   "interval, the correlations, the residual and the parameters the recordings "
                   "cannot identify (docs/identification.md).")
   ident.add_argument("recordings", nargs="+", metavar="RECORDING.csv",
