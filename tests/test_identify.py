@@ -225,6 +225,8 @@ def test_identify_refuses_settings_a_replay_does_not_take(tmp_path, capsys):
     argv = ["identify", str(path), "--fit", "quadriceps.max_force_n", *bad]
     assert main(argv) == 2, bad
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
+  assert main(["record", "emd", str(tmp_path / "d.csv"), "--set", "stim.device=rehamove3"]) == 2
+  assert "stim.device" in capsys.readouterr().err and not (tmp_path / "d.csv").exists()
 
 
 @pytest.mark.slow

@@ -52,6 +52,10 @@ def run(args) -> int:
   from fesmj.identify.recording import recording_bytes
   from fesmj.outputs.files import atomic_write
   overrides = {"sensor.kind": args.sensor, **parse_override_args(args.overrides)}
+  for key in ("stim.device", "stim.command_latency_s"):
+    if key in overrides:  # a recording holds what was delivered, replayed on the ideal one
+      raise InputError(key, overrides[key], "the ideal stimulator's (fesmj record writes the "
+                       "delivered stimulation, which fesmj identify replays as it is)")
   if args.backend not in BACKENDS:
     raise InputError("--backend", args.backend, f"one of {', '.join(BACKENDS)}")
   config = RunConfig.parse(overrides, preset=args.preset, seed=args.seed,

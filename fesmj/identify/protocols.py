@@ -95,7 +95,7 @@ def _stimulation(protocol: str, stim, duration_s: float | None):
     zero = lambda t: np.zeros_like(t)  # noqa: E731
     return "free", duration_s or scen.duration_s, zero, zero, scen.initial_angle_deg
   if protocol == "twitches":
-    levels = np.linspace(0.85 * low, min(full, 1.15 * full), 8)
+    levels = np.linspace(0.85 * low, full, 8)
     q = [(k * 1.0 + 0.1, k * 1.0 + 0.5, float(i)) for k, i in enumerate(levels)]
     h = [(8.0 + k * 1.0 + 0.1, 8.0 + k * 1.0 + 0.5, float(i)) for k, i in
          enumerate(np.linspace(0.85 * low, 0.5 * full, 4))]
