@@ -241,3 +241,25 @@ def test_slow_intervals_cover_the_truth_in_most_seeds(tmp_path, capsys):
       covered += e["ci95"][0] <= truth <= e["ci95"][1]
       total += 1
   assert covered / total >= 0.8  # 95 % expected; 30 intervals, so a margin for chance
+
+
+def test_protocol_study_script_says_which_protocol_identifies_which_parameter(tmp_path):
+  import importlib.util
+  from pathlib import Path
+  root = Path(__file__).resolve().parents[1]
+  spec = importlib.util.spec_from_file_location("identify_study",
+                                                root / "scripts" / "identify_study.py")
+  study = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(study)
+  data = tmp_path / "study.json"
+  assert study.main(["--quick", "--data", str(data)]) == 0
+  results = json.loads(data.read_text())["results"]
+  rows = {row["set"]: row["estimates"] for row in results["sets"]}
+  # The pendulum moves no muscle; the isometric twitches do not move the knee.
+  assert rows["pendulum"]["body.inertia_kgm2"]["identifiable"]
+  assert not rows["pendulum"]["quadriceps.max_force_n"]["identifiable"]
+  assert not rows["twitches"]["body.inertia_kgm2"]["identifiable"]
+  for key in ("quadriceps.max_force_n", "stim.threshold_charge_uc"):
+    e = rows["twitches"][key]
+    assert e["identifiable"] and abs(e["error_pct"]) < 5, key
+  assert "| twitches | — |" in study.table(results)

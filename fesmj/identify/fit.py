@@ -23,10 +23,13 @@ refitted: a two-stage weighted fit).
 
 Intervals (the linearised model at the optimum, as ``mujoco.sysid`` and ``curve_fit`` give
 them): cov = s^2 (J^T J)^-1, s^2 = |r|^2 / (m - n), 95 % interval x +- t(0.975, m - n) sd.
-Identifiability: from the singular values of J with unit-norm columns: a direction with a
-singular value below 1e-8 of the largest is not informed at all, and every parameter it involves
-(weight > 0.1) has an infinite interval; a parameter is reported identifiable when its 95 %
-half-width is below :data:`IDENTIFIABLE_REL_CI` of its value. A parameter within 1e-6 of a bound
+Identifiability: a parameter that changes no sample (its forward difference at the start
+leaves every prediction as it was) is held at its start, with an infinite interval; then from
+the singular values of J with unit-norm columns: a direction with a singular value below 1e-8 of
+the largest is not informed at all, and every parameter it involves (weight > 0.1) has an
+infinite interval; a parameter is reported identifiable when its 95 % half-width is below
+:data:`IDENTIFIABLE_REL_CI` of its value. A trial point where the simulation diverges counts as
+a residual of :data:`DIVERGED_RESIDUAL` per sample, which the solver steps back from. A parameter within 1e-6 of a bound
 (relative) or held there by the solver is ``at_bound``; pairs correlated above
 :data:`CORRELATION_WARNING` are warned of.
 
@@ -182,6 +185,9 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
     predict: (recording, config) -> {channel: (N,) prediction}.
     bounds: key -> (lo, hi) replacing the documented range.
     timestep_s: the physics step (a delay's finite-difference step).
+    max_evaluations: about how many simulations the solver may run (its iterations times the
+      parameters fitted plus one; at least ten iterations).
+    progress: called with the number of simulations run so far, after each.
   """
   from scipy.optimize import least_squares
   from scipy.stats import t as student_t
