@@ -23,15 +23,15 @@ refitted: a two-stage weighted fit).
 
 Intervals (the linearised model at the optimum, as ``mujoco.sysid`` and ``curve_fit`` give
 them): cov = s^2 (J^T J)^-1, s^2 = |r|^2 / (m - n), 95 % interval x +- t(0.975, m - n) sd.
-Identifiability: a parameter that changes no sample (its forward difference at the start
-leaves every prediction as it was) is held at its start, with an infinite interval; then from
-the singular values of J with unit-norm columns: a direction with a singular value below 1e-8 of
-the largest is not informed at all, and every parameter it involves (weight > 0.1) has an
-infinite interval; a parameter is reported identifiable when its 95 % half-width is below
+Identifiability: a parameter that changes no sample (its forward difference at the start leaves
+every prediction as it was) is held at its start, with an infinite interval; then from the
+singular values of J with unit-norm columns: a direction with a singular value below 1e-8 of the
+largest is not informed at all, and every parameter it involves (weight > 0.1) has an infinite
+interval; a parameter is reported identifiable when its 95 % half-width is below
 :data:`IDENTIFIABLE_REL_CI` of its value. A trial point where the simulation diverges counts as
-a residual of :data:`DIVERGED_RESIDUAL` per sample, which the solver steps back from. A parameter within 1e-6 of a bound
-(relative) or held there by the solver is ``at_bound``; pairs correlated above
-:data:`CORRELATION_WARNING` are warned of.
+a residual of :data:`DIVERGED_RESIDUAL` per sample, which the solver steps back from. A
+parameter within 1e-6 of a bound (relative) or held there by the solver is ``at_bound``; pairs
+correlated above :data:`CORRELATION_WARNING` are warned of.
 
 May use: :mod:`fesmj.identify`, :mod:`fesmj.config`, :mod:`fesmj.records`, :mod:`fesmj.plant`,
 :mod:`fesmj.stimulator`, scipy, numpy.

@@ -21,14 +21,15 @@ A protocol is a stimulation pattern and what is measured:
 * ``steps`` (free knee): the paper's step experiment in closed loop (``fesmj run steps``, the
   controller sampling every 1 ms), its delivered currents and the knee angle.
 
-The stimulation is held over each sample period: 10 ms for a free knee (100 Hz, the
-goniometer's rate), 1 ms for an isometric torque (a dynamometer's 1 kHz) and for ``steps`` (the
-controller's period), so that a replay reproduces the delivered stimulation exactly. What is written as measured is the true angle or torque at the
-sample times plus the measurement noise: the angle sensor's (``sensor.*``: its Gaussian noise
-:func:`fesmj.sensors.sensor_noise` from the seed, then its quantisation, ``r floor(x/r + 1/2)``)
-and, for a torque, Gaussian noise of ``torque_noise_nm`` from the seed's second stream. A
-recording's time stamps are the samples' acquisition times, so the sensor's latency and
-sample-and-hold (what a controller sees) do not enter.
+The stimulation is held over each sample period: 10 ms for a free knee (100 Hz, the goniometer's
+rate), 1 ms for an isometric torque (a dynamometer's 1 kHz) and for ``steps`` (the controller's
+period), so that a replay reproduces the delivered stimulation exactly. What is written as
+measured is the true angle or torque at the sample times plus the measurement noise: the angle
+sensor's (``sensor.*``: its Gaussian noise :func:`fesmj.sensors.sensor_noise` from the seed,
+then its quantisation, ``r floor(x/r + 1/2)``) and, for a torque, Gaussian noise of
+``torque_noise_nm`` from the seed's second stream. A recording's time stamps are the samples'
+acquisition times, so the sensor's latency and sample-and-hold (what a controller sees) do not
+enter.
 
 May use: :mod:`fesmj.identify`, :mod:`fesmj.loop`, :mod:`fesmj.scenarios`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.sensors`, :mod:`fesmj.tracking`, :mod:`fesmj.config`,
