@@ -41,7 +41,7 @@ SCRIPTS = ROOT / "scripts"
 #: The pages that may hold generated blocks.
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
-         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md")
+         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md", "docs/identification.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -58,6 +58,7 @@ DATA_FILES = {
     "scripts/fatigue_study.py": "docs/data/fatigue_study.json",
     "scripts/env_docs.py": "docs/data/envs.json",
     "scripts/ppo_knee.py": "docs/data/ppo_knee.json",
+    "scripts/identify_study.py": "docs/data/identify_study.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"
@@ -103,6 +104,11 @@ def _paper_runs(data) -> dict:
     run = None if "failed" in metrics else types.SimpleNamespace(metrics=metrics)
     runs[tuple(key.split(" | "))] = (run, metrics.get("failed"))
   return runs
+
+
+@renderer("scripts/identify_study.py", "table")
+def _identify_table(data):
+  return _script("identify_study").table(data["results"])
 
 
 @renderer("scripts/reproduce_paper.py", "controller_table")
