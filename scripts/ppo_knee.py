@@ -4,6 +4,7 @@ reference, against fesmj's feedback controllers on the same loop (docs/envs.md).
     pip install 'fesmj[train]' torch --index-url https://download.pytorch.org/whl/cpu \\
         --extra-index-url https://pypi.org/simple
     python scripts/ppo_knee.py [--timesteps N] [--envs K] [--seed S] [--data FILE]
+    python scripts/ppo_knee.py --figure-only   # redraw the figure from FILE
 
 Trains PPO (SB3's defaults but for the ones below, each a choice said here) on K copies of the
 env with its default options (the paper's knee, the ideal stimulator, one action every 20 ms,
@@ -92,7 +93,12 @@ def main(argv=None) -> int:
   parser.add_argument("--seed", type=int, default=0)
   parser.add_argument("--eval-every", type=int, default=50_000)
   parser.add_argument("--data", default=str(DATA / "ppo_knee.json"))
+  parser.add_argument("--figure-only", action="store_true",
+                      help="redraw docs/figures/ppo_knee.png from FILE, no training")
   args = parser.parse_args(argv)
+  if args.figure_only:
+    _figure(json.loads(Path(args.data).read_text())["results"])
+    return 0
   started = machine()
   import gymnasium
   import torch
@@ -143,8 +149,8 @@ def _figure(results: dict) -> None:
   import matplotlib.pyplot as plt
   fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.6))
   curve = results["curve"]
-  a.plot([p["timesteps"] for p in curve], [p["rms_error_deg"] for p in curve], "o-")
-  a.set_xlabel("env steps trained")
+  a.plot([p["timesteps"] / 1e3 for p in curve], [p["rms_error_deg"] for p in curve], "o-")
+  a.set_xlabel("env steps trained, thousands")
   a.set_ylabel("RMS error on the steps, deg")
   a.set_title("PPO learning curve")
   trace = results["ppo"]["trace"]
