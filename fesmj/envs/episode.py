@@ -112,25 +112,6 @@ class Episode:
     top = t.current_top(pw)
     return 0.5 * (clipped[0] + 1.0) * top, 0.5 * (clipped[1] + 1.0) * top, pw
 
-  def inputs(self, action) -> tuple[int, int]:
-    """Fills ``self.control`` and ``self.delivered`` for the next env step (the vector env's
-    part 1); returns (first physics step, number of steps)."""
-    from fesmj.envs.kernel import segment_inputs
-    n0, nstep = self.segment
-    cmd_q, cmd_h, pw = self.command(action)
-    p = self.pipe
-    segment_inputs(n0, nstep, cmd_q, cmd_h, pw, self.task.h, p.di, p.df, p.stim, p.cmd_buf,
-                   p.pulse_buf, p.cnt, self.task.slots, self.control, self.delivered, self.res)
-    return n0, nstep
-
-  def sense(self, records: np.ndarray) -> None:
-    """The vector env's part 3 over ``records`` (its rollout's, nstep rows)."""
-    from fesmj.envs.kernel import segment_sense
-    t, p = self.task, self.pipe
-    n0, nstep = self.segment
-    segment_sense(n0, nstep, t.h, records, t.c_theta, t.c_omega, p.si, p.sf,
-                  p.angle_buf, p.sst, p.noise, t.ref, self.delivered, self.log, self.res)
-
   # --- after the physics --------------------------------------------------------------------
   def finish(self, records: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool,
                                                                dict[str, Any]]:

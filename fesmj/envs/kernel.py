@@ -1,19 +1,20 @@
 """numba kernels of the environments (:mod:`fesmj.envs`): one env step of one knee, in three
 parts, so that the single environment and the vector environment share all but who steps MuJoCo.
 
-1. :func:`segment_inputs`: the delivery stage (:func:`fesmj.loop.delivery.deliver`, compiled, no
-   copy) for the physics steps n0 .. n0 + nstep - 1 of one held command, written as MuJoCo
-   inputs: row i of ``control`` is the ``mjSTATE_CTRL | mjSTATE_USERDATA`` vector (ctrl, then
-   userdata) set before step n0 + i (``slots``: where u_q, alpha_q, u_h, alpha_h go), and row i
-   of ``delivered`` what the device delivers (I_q mA, I_h mA, PW us). The delivery stage does not
-   depend on the knee's state, so it can run ahead of the physics.
+1. :func:`segment_inputs` (the vector env: :func:`batch_inputs` over its sub-envs): the
+   delivery stage (:func:`fesmj.loop.delivery.deliver`, compiled, no copy) for the physics steps
+   n0 .. n0 + nstep - 1 of one held command, written as MuJoCo inputs: row i of ``control`` is
+   the ``mjSTATE_CTRL | mjSTATE_USERDATA`` vector (ctrl, then userdata) set before step n0 + i
+   (``slots``: where u_q, alpha_q, u_h, alpha_h go), and row i of ``delivered`` what the device
+   delivers (I_q mA, I_h mA, PW us). The delivery stage does not depend on the knee's state, so
+   it can run ahead of the physics.
 2. MuJoCo's steps: :func:`segment_step` (the single env: ``mj_step`` on its own ``MjData``
    through MuJoCo's C address, as :mod:`fesmj.loop.fast_kernel` does) or
    ``mujoco.batch.Batch.rollout`` (the vector env, on MuJoCo's thread pool). Both record after
    each step the ``mjSTATE_TIME | mjSTATE_QPOS | mjSTATE_QVEL | mjSTATE_ACT`` vector.
-3. :func:`segment_sense`: the sensor (:func:`fesmj.loop.delivery.sense`, compiled) at steps
-   n0 + 1 .. n0 + nstep from the recorded states, the squared tracking error summed over them,
-   and the episode log.
+3. :func:`segment_sense` (:func:`batch_sense`): the sensor (:func:`fesmj.loop.delivery.sense`,
+   compiled) at steps n0 + 1 .. n0 + nstep from the recorded states, the squared tracking error
+   summed over them, and the episode log.
 
 Arrays crossing in: the pipeline's (:mod:`fesmj.loop.delivery`, layouts in
 :mod:`fesmj.layouts`); ``records`` (nstep, 1 + nq + nv + na); ``ref`` (n_total + 1,) the
@@ -114,8 +115,30 @@ def _segment_single(step_address, m_address, d_address, ctrl, userdata, time_vie
                 delivered, log, res)
 
 
+def _batch_inputs(rows, starts, nstep, commands, h, di, df, stim, cmd_buf, pulse_buf, cnt, slots,
+                  control, delivered, res):
+  """Part 1 for the sub-envs ``rows`` of a vector env, each from its own row of the stacked
+  (num_envs, ...) arrays (``starts``, ``commands`` (num_envs, 3): I_q, I_h, PW)."""
+  for j in range(rows.shape[0]):
+    i = rows[j]
+    segment_inputs(starts[i], nstep, commands[i, 0], commands[i, 1], commands[i, 2], h, di[i],
+                   df[i], stim[i], cmd_buf[i], pulse_buf[i], cnt[i], slots, control[i],
+                   delivered[i], res[i])
+
+
+def _batch_sense(rows, starts, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, sst,
+                 noise, ref, delivered, log, res):
+  """Part 3 for the sub-envs ``rows``, ``records`` (len(rows), nstep, nrec) the rollout's."""
+  for j in range(rows.shape[0]):
+    i = rows[j]
+    segment_sense(starts[i], nstep, h, records[j], c_theta, c_omega, si[i], sf[i],
+                  angle_buf[i], sst[i], noise[i], ref, delivered[i], log[i], res[i])
+
+
 segment_inputs = _compiled(_segment_inputs, deliver=_kernel.deliver)
 segment_step = _compiled(_segment_step, call_step=_kernel.call_step)
 segment_sense = _compiled(_segment_sense, sense=_kernel.sense)
+batch_inputs = _compiled(_batch_inputs, segment_inputs=segment_inputs)
+batch_sense = _compiled(_batch_sense, segment_sense=segment_sense)
 segment_single = _compiled(_segment_single, segment_inputs=segment_inputs,
                            segment_step=segment_step, segment_sense=segment_sense)

@@ -5,7 +5,8 @@ nthread=T)`` makes a :class:`KneeFESVectorEnv`: one ``mujoco.batch.Batch`` of N 
 T threads (0: every CPU), with the compiled muscle callback (a C function, which the batch's
 threads may call; a Python callback makes the batch raise) installed around each call only.
 Per env step, each sub-env's delivery stage writes its muscles' inputs for every physics step of
-the period (:func:`fesmj.envs.kernel.segment_inputs`, the single env's function), one
+the period (:func:`fesmj.envs.kernel.segment_inputs`, the single env's function, called for
+every sub-env in one compiled call on rows of stacked arrays), one
 ``Batch.rollout`` steps all sub-envs whose period has that many physics steps (a device's pulses
 are 33 or 34 steps of 1 ms apart at 30 Hz: at most two calls) and records their states, and each
 sub-env's sensor, reward and observation follow (:func:`fesmj.envs.kernel.segment_sense`). MuJoCo
@@ -32,12 +33,18 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from fesmj.envs.episode import Episode
+from fesmj.envs.kernel import batch_inputs, batch_sense
 from fesmj.envs.options import CONTROL_SPEC, RECORD_SPEC, EnvOptions
 from fesmj.envs.task import KneeTask
 from fesmj.envs.knee import callback_blocks, initial_record, installed
 from fesmj.errors import InputError
 
 __all__ = ["KneeFESVectorEnv"]
+
+#: The arrays of a sub-env's episode stacked across sub-envs (:meth:`KneeFESVectorEnv._stack`).
+PIPE_ARRAYS = ("di", "df", "stim", "cmd_buf", "pulse_buf", "cnt", "si", "sf", "angle_buf",
+               "sst", "noise")
+EPISODE_ARRAYS = ("control", "delivered", "log", "res")
 
 
 class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
@@ -77,6 +84,7 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     self.episodes: list[Episode | None] = [None] * self.num_envs
     self._models_randomized = False
     self._views: dict[int, Any] = {}
+    self._stacked: dict[str, np.ndarray] | None = None
 
   # --- resets -------------------------------------------------------------------------------
   def _reset_one(self, i: int) -> tuple[np.ndarray, dict[str, Any]]:
@@ -84,6 +92,7 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     from fesmj.loop.steppers import MujocoStepper
     episode = self.task.new_episode(self._rngs[i])
     self.episodes[i] = episode
+    self._stack(i, episode)
     stepper = MujocoStepper(episode.plant, KneeState())  # fesmj's initial state
     m = episode.plant.model
     full = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
@@ -92,6 +101,24 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     state = initial_record(episode.plant, self.task, stepper.d)
     episode.start(state)
     return episode.observation(state, 0), dict(time_s=0.0, randomized=dict(episode.values))
+
+  def _stack(self, i: int, episode: Episode) -> None:
+    """Makes sub-env i's per-episode arrays rows of (num_envs, ...) arrays, so that one compiled
+    call serves every sub-env (:func:`fesmj.envs.kernel.batch_inputs`, ``batch_sense``); the
+    episode keeps views of its rows and works as the single env's."""
+    pairs = [(episode.pipe, name) for name in PIPE_ARRAYS] + [(episode, name)
+                                                              for name in EPISODE_ARRAYS]
+    if self._stacked is None:
+      self._stacked = {name: np.zeros((self.num_envs, *getattr(owner, name).shape),
+                                      dtype=getattr(owner, name).dtype)
+                       for owner, name in pairs}
+    for owner, name in pairs:
+      stacked, own = self._stacked[name], getattr(owner, name)
+      if own.shape != stacked.shape[1:]:  # fixed by the options, not by the drawn plant
+        raise RuntimeError(f"sub-env {i}'s {name} has shape {own.shape}, not "
+                           f"{stacked.shape[1:]}")
+      stacked[i] = own
+      setattr(owner, name, stacked[i])
 
   def _update_models(self) -> None:
     if self.task.nominal is not None:  # each sub-env on its own drawn plant
@@ -135,21 +162,31 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     truncated = np.zeros(n, dtype=bool)
     infos: list[dict[str, Any] | None] = [None] * n
     resets = [i for i, e in enumerate(self.episodes) if e.done]
-    active = [i for i, e in enumerate(self.episodes) if not e.done]
     groups: dict[int, list[int]] = {}
-    for i in active:
-      _, nstep = self.episodes[i].inputs(actions[i])
-      groups.setdefault(nstep, []).append(i)
+    commands = np.zeros((n, 3))
+    starts = np.zeros(n, dtype=np.int64)
+    for i, episode in enumerate(self.episodes):
+      if not episode.done:
+        commands[i] = episode.command(actions[i])
+        starts[i], nstep = episode.segment
+        groups.setdefault(nstep, []).append(i)
+    st, t = self._stacked, self.task
     for nstep, ids in groups.items():
-      control = np.stack([self.episodes[i].control[:nstep] for i in ids])
+      rows = np.array(ids, dtype=np.int64)
+      batch_inputs(rows, starts, nstep, commands, t.h, st["di"], st["df"], st["stim"],
+                   st["cmd_buf"], st["pulse_buf"], st["cnt"], t.slots, st["control"],
+                   st["delivered"], st["res"])
+      control = st["control"][rows, :nstep]
       with installed(self._blocks):
         out = self.batch.rollout(nstep, control, CONTROL_SPEC, record=(RECORD_SPEC,),
-                                 ids=np.array(ids))
+                                 ids=rows)
       records = out[RECORD_SPEC]
+      batch_sense(rows, starts, nstep, t.h, records, t.c_theta, t.c_omega, st["si"], st["sf"],
+                  st["angle_buf"], st["sst"], st["noise"], t.ref, st["delivered"], st["log"],
+                  st["res"])
       for j, i in enumerate(ids):
-        episode = self.episodes[i]
-        episode.sense(records[j])
-        obs[i], rewards[i], terminated[i], truncated[i], infos[i] = episode.finish(records[j])
+        obs[i], rewards[i], terminated[i], truncated[i], infos[i] = \
+            self.episodes[i].finish(records[j])
     for i in resets:
       obs[i], infos[i] = self._reset_one(i)
     if resets:
