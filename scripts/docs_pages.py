@@ -201,17 +201,23 @@ def _env_compatibility(data):
 
 @renderer("scripts/ppo_knee.py", "table")
 def _ppo_table(data):
+  from fesmj.metrics import BAR_HOLD_RMS_DEG, BAR_SETTLE_S
   res = data["results"]
-  lines = ["| controller | RMS error, deg | max error, deg | steps settled | charge, mC "
-           "(quadriceps, hamstrings) |", "|---|---|---|---|---|"]
+  lines = ["| controller | RMS error, deg | max error, deg | steps settled (within the bar) | "
+           "holds within the bar | charge, mC (quadriceps, hamstrings) |",
+           "|---|---|---|---|---|---|"]
 
   def row(label, m):
     if "failed" in m:
-      return f"| {label} | failed: {m['failed']} | | | |"
-    settled = sum(s is not None for s in m["settle_time_s"])
+      return f"| {label} | failed: {m['failed']} | | | | |"
+    settle = m["settle_time_s"]
+    settled = sum(s is not None for s in settle)
+    within = sum(s is not None and s <= BAR_SETTLE_S for s in settle)
+    holds = m["hold_rms_error_deg"][1:]  # the holds after a step
+    held = sum(h <= BAR_HOLD_RMS_DEG for h in holds)
     return (f"| {label} | {m['rms_error_deg']:.2f} | {m['max_abs_error_deg']:.1f} | "
-            f"{settled} of {len(m['settle_time_s'])} | {m['charge_mc']['quadriceps']:.2f}, "
-            f"{m['charge_mc']['hamstrings']:.2f} |")
+            f"{settled} ({within}) of {len(settle)} | {held} of {len(holds)} | "
+            f"{m['charge_mc']['quadriceps']:.2f}, {m['charge_mc']['hamstrings']:.2f} |")
   lines.append(row("PPO policy (trained here)", res["ppo"]))
   for name, m in res["controllers"].items():
     lines.append(row(f"`{name}`", m))

@@ -213,7 +213,7 @@ NOT_RESULTS = {
         "tracks the 12 s steps",
         "on the full 12 s steps",
         "samples every 20 ms",                         # the controllers' period (an input)
-        "At a 50 Hz command rate",                     # the same, as a rate
+        "settled within 1.5 s (to within 2°) and every hold within 1° RMS",  # the step bar
         "on this 2-core machine",                      # the machine
         "MuJoCo's 4.0 and 4.1 series",                 # versions
     ],

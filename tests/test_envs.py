@@ -148,37 +148,58 @@ def test_pickled_env_reproduces_its_future():
 
 def test_env_equals_a_plain_python_loop_of_the_same_functions():
   """Reference: MuJoCo stepped from Python with the Python muscle and passive callbacks, the
-  delivery and sensor stages called per physics step as fesmj.loop.simulate does."""
+  delivery and sensor stages called per physics step as fesmj.loop.simulate does, the action
+  mapped, the preview taken and the reward computed as docs/envs.md says."""
   from gymnasium.utils import seeding
 
-  from fesmj.loop.delivery import deliver, sense
+  from fesmj.loop.delivery import MAX_CHARGE_UC, deliver, sense
   from fesmj.loop.records import KneeState
   from fesmj.loop.steppers import MujocoStepper
   from fesmj.plant.callbacks import muscle_callbacks, passive_callbacks
 
-  options = dict(profile="clinical", randomize=0.2)
+  options = dict(profile="clinical", randomize=0.2, preview=3, error_scale_deg=7.0,
+                 charge_weight=0.3)
   actions = np.random.default_rng(2).uniform(-1, 0.4, size=(25, 2))
   env_obs, env_rewards, _ = _rollout(gymnasium.make(ENV, **options), 9, actions)
 
   task = KneeTask(EnvOptions(**options))
   episode = task.new_episode(seeding.np_random(9)[0])
-  plant, p, h = episode.plant, episode.pipe, task.h
+  plant, p, h, stim = episode.plant, episode.pipe, task.h, episode.stim
+  profile = stim.profile
+  pw = stim.pulse_width_us
+  top = min(profile.current_max_ma, stim.max_current_ma, MAX_CHARGE_UC * 1e3 / pw)
+  reference = task.scenario.reference
   stepper = MujocoStepper(plant, KneeState())
   x = stepper.state()
-  measured = [sense(0, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)]
+  m = sense(0, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)
+  bounds = episode.bounds
+  expect_obs, expect_rewards = [], []
+
+  def observation(m, k):
+    ahead = [reference(min(bounds[min(k + j, len(bounds) - 1)], bounds[-1]) * h)[0]
+             for j in range(1, 4)]
+    return [m[0], m[1], reference(bounds[k] * h)[0]] + ahead
+  expect_obs.append(observation(m, 0))
   with muscle_callbacks(plant), passive_callbacks(plant):
     for k, a in enumerate(actions):
-      cmd_q, cmd_h, pw = episode.command(a)
-      for n in range(episode.bounds[k], episode.bounds[k + 1]):
+      cmd_q, cmd_h = 0.5 * (a[0] + 1) * top, 0.5 * (a[1] + 1) * top
+      sq, charge = 0.0, 0.0
+      for n in range(bounds[k], bounds[k + 1]):
         out = deliver(n, cmd_q, cmd_h, pw, h, p.di, p.df, p.stim, p.cmd_buf, p.pulse_buf,
                       p.cnt)
+        charge += (out[4] + out[5]) * out[6]
         assert stepper.step(out[:4])
         x = stepper.state()
         m = sense(n + 1, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)
-      measured.append(m)
-  measured = np.array(measured)
-  assert np.array_equal(env_obs[:, :2], measured[:len(env_obs)])
-  assert len(env_rewards) == len(actions)
+        sq += math.degrees(x[4] - reference((n + 1) * h)[0]) ** 2
+      nstep = bounds[k + 1] - bounds[k]
+      c = charge / (nstep * 2 * top * pw)
+      expect_rewards.append(math.exp(-(math.sqrt(sq / nstep) / 7.0) ** 2) * (1 - 0.3 * c))
+      expect_obs.append(observation(m, k + 1))
+  assert np.array_equal(env_obs[:, :2], np.array(expect_obs)[:, :2])  # the sensor, bit for bit
+  assert np.allclose(env_obs, expect_obs, rtol=1e-12, atol=0)  # reference and its preview
+  assert np.allclose(env_rewards, expect_rewards, rtol=1e-9, atol=0)
+  assert len(set(np.round(env_rewards, 6))) > 5  # the rewards vary: the check has teeth
   assert _no_callbacks()
 
 
@@ -209,17 +230,16 @@ def test_episode_metrics_are_fesmj_metrics_of_the_logged_run():
 
 # --- actions, observations, termination ---------------------------------------------------------
 
-def test_random_actions_raise_no_error_and_no_mujoco_warning():
-  env = gymnasium.make(ENV, profile="clinical")
+@pytest.mark.parametrize("options", [{}, {"profile": "clinical"}], ids=["default", "clinical"])
+def test_random_actions_raise_no_error_and_no_mujoco_warning(options):
+  env = gymnasium.make(ENV, **options)
   env.action_space.seed(0)
   env.reset(seed=0)
-  episodes = 0
   for _ in range(1000):
     obs, r, term, trunc, _ = env.step(env.action_space.sample())
     assert env.observation_space.contains(obs) and 0.0 <= r <= 1.0
     assert env.unwrapped.mujoco_warnings() == {}
     if term or trunc:
-      episodes += 1
       env.reset()
   assert _no_callbacks()
 
@@ -268,7 +288,11 @@ def test_leaving_the_joint_range_terminates_with_the_time_and_angle():
       break
   assert term and not trunc
   hi = math.degrees(env.task.range_rad[1])
-  assert info["left_range"]["angle_deg"] > hi and info["left_range"]["time_s"] > 0
+  left = info["left_range"]
+  assert left["angle_deg"] > hi and 0 < left["time_s"] <= info["time_s"]
+  n = round(left["time_s"] / env.task.h)  # the first physics step past the stop
+  log = np.degrees(env.episode.log[:, 0])
+  assert log[n] == pytest.approx(left["angle_deg"], abs=0) and log[n - 1] <= hi
   assert "metrics" in info
   with pytest.raises(RuntimeError, match="reset"):
     env.step(np.array([0.0, 0.0]))
@@ -340,11 +364,46 @@ def test_bad_options_are_one_line_errors_naming_the_field(options, field):
   assert field in str(err.value) and "\n" not in str(err.value)
 
 
+def test_options_accept_numpy_numbers_and_a_reference_csv(tmp_path):
+  env = gymnasium.make(ENV, randomize=np.float32(0.125), preview=np.int64(2),
+                       error_scale_deg=2.5).unwrapped
+  assert env.options.preview == 2 and isinstance(env.options.preview, int)
+  assert env.options.randomize == 0.125 and env.observation_space.shape == (5,)
+  assert gymnasium.make(ENV, preview=3.0).observation_space.shape == (6,)
+  csv = tmp_path / "ref.csv"
+  csv.write_text("time_s,angle_deg\n0,90\n0.5,80\n1.0,70\n")
+  env = gymnasium.make(ENV, reference_csv=str(csv)).unwrapped  # no scenario needed
+  obs, _ = env.reset(seed=0)
+  assert env.task.scenario.name == "reference" and env.task.n_total == 1000
+  assert obs[3] == pytest.approx(math.radians(90 - 20 * 0.02), rel=1e-9)  # interpolated preview
+  assert gymnasium.make(ENV).unwrapped.task.scenario.name == "steps"
+  for options, field in ((dict(preview=2.5), "preview"), (dict(timestep_s=7e-4), "timestep_s"),
+                         (dict(randomize=np.float64(1.0)), "randomize")):
+    with pytest.raises(InputError, match=field):
+      gymnasium.make(ENV, **options)
+
+
+def test_vector_env_refuses_render_before_reset_and_pickling():
+  vec = gymnasium.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point",
+                           render_mode="rgb_array")
+  with pytest.raises(RuntimeError, match="reset"):
+    vec.render()
+  with pytest.raises(TypeError, match="single envs"):
+    pickle.dumps(vec)
+  vec.reset(seed=0)
+  frames = vec.render()
+  assert len(frames) == 2 and frames[0].shape == frames[1].shape
+  vec.close()
+
+
 def test_callbacks_restored_when_a_step_raises():
-  env = gymnasium.make(ENV).unwrapped
+  from numba.core.errors import TypingError
+  env = gymnasium.make(ENV, preset="physio").unwrapped  # muscle and passive callbacks
   env.reset(seed=0)
+  assert env._blocks[1] is not None
+  env.step(np.array([0.0, -1.0]))
   env.episode.pipe.noise = None  # a broken episode: the kernel call raises inside the block
-  with pytest.raises(Exception):
+  with pytest.raises(TypingError):
     env.step(np.array([0.0, 0.0]))
   assert _no_callbacks()
 

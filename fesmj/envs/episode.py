@@ -23,6 +23,10 @@ Conventions at the boundary (angles in radians, knee flexion positive, 0 = full 
   the delivered charge over the most the stimulator can deliver in that time (both muscles at
   I_top and the largest pulse width), w ``charge_weight`` in [0, 1] [choice: a Gaussian of the
   error, as MyoSuite's pose reward, and a linear charge cost, fesmj's fatigue proxy].
+- terminated when the knee angle leaves the joint range at any physics step of the env step
+  (``info["left_range"]``: the first such step's time and angle) or the simulation diverges
+  (``info["diverged"]``: the time and the last finite state); truncated when the scenario's
+  reference ends.
 
 May use: :mod:`fesmj.envs.kernel`, :mod:`fesmj.envs.task`, :mod:`fesmj.errors`,
 :mod:`fesmj.layouts`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.plant`, numpy.
@@ -72,8 +76,8 @@ class Episode:
     self.delivered = np.zeros((longest, 3))
     self.records = np.zeros((longest, task.nrec))
     #: kernel results of the last env step: charge, steps done, measured angle and velocity,
-    #: sum of squared errors, largest |error| (fesmj.envs.kernel)
-    self.res = np.zeros(6)
+    #: sum of squared errors, largest |error|, least and largest angle (fesmj.envs.kernel)
+    self.res = np.zeros(8)
     self._obs = np.zeros(task.n_obs)
 
   # --- before the physics -------------------------------------------------------------------
@@ -137,9 +141,12 @@ class Episode:
       terminated = True
       info["diverged"] = dict(time_s=(n0 + n_ok + 1) * t.h,  # and the last finite state
                               state=self.state_of(last))
-    elif not lo <= theta <= hi:
+    elif res[6] < lo or res[7] > hi:  # at any physics step of the env step
       terminated = True
-      info["left_range"] = dict(time_s=float(last[0]), angle_deg=math.degrees(theta))
+      angles = records[:n_ok, t.c_theta]
+      first = int(np.flatnonzero((angles < lo) | (angles > hi))[0])
+      info["left_range"] = dict(time_s=float(records[first, 0]),
+                                angle_deg=math.degrees(angles[first]))
     truncated = not terminated and self.k >= self.n_env_steps
     e_deg = math.degrees(math.sqrt(sq / n_ok)) if n_ok else 0.0
     c = charge / (nstep * t.top_charge) if t.top_charge > 0 else 0.0

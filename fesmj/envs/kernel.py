@@ -76,11 +76,13 @@ def _segment_sense(n0, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, s
                    delivered, log, res):
   """Part 3 (module docstring) over the leading good records among the first ``nstep``: finite,
   at the expected time (a batch simulation whose warnings rise stops stepping and repeats its
-  last record; MuJoCo resets an ``MjData`` it finds in a bad state). ``res[1:6]`` = (good
+  last record; MuJoCo resets an ``MjData`` it finds in a bad state). ``res[1:8]`` = (good
   records, measured angle rad, velocity estimate rad/s, sum of squared true errors rad^2,
-  largest |error| rad); ``res[2:4]`` hold the last measurement on entry."""
+  largest |error| rad, least and largest knee angle rad); ``res[2:4]`` hold the last
+  measurement on entry."""
   sq = 0.0
   worst = 0.0
+  least, largest = math.inf, -math.inf
   measured_angle, measured_velocity = res[2], res[3]  # held if no record is good
   good = 0
   for i in range(nstep):
@@ -96,10 +98,12 @@ def _segment_sense(n0, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, s
     measured_angle, measured_velocity = sense(n + 1, theta, omega, si, sf, angle_buf, sst, noise)
     e = theta - ref[n + 1]
     sq += e * e
+    least, largest = min(least, theta), max(largest, theta)
     if abs(e) > worst:
       worst = abs(e)
     log[n + 1, 0] = theta
   res[1], res[2], res[3], res[4], res[5] = good, measured_angle, measured_velocity, sq, worst
+  res[6], res[7] = least, largest
 
 
 def _segment_single(step_address, m_address, d_address, ctrl, userdata, time_view, qpos, qvel,

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import Any
 
 import mujoco
+import numpy as np
 
 from fesmj.errors import InputError
+
+#: The scenario of an env without ``scenario`` or ``reference_csv``: the paper's steps.
+DEFAULT_SCENARIO = "steps"
 
 __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECORD_SPEC",
            "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S"]
@@ -34,13 +39,24 @@ CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_USERDA
 VELOCITY_BOUND_RAD_S = 30.0
 
 
-def _positive(field: str, value: Any, integer: bool = False, zero: bool = False) -> None:
-  ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
-        and math.isfinite(value) and (value >= 0 if zero else value > 0)
-        and (not integer or float(value).is_integer()))
+def _number(options, field: str, integer: bool = False, zero: bool = False,
+            below: float | None = None, at_most: float | None = None) -> None:
+  """Checks option ``field`` (any real number, NumPy's included; a whole number where
+  ``integer``) and stores it as a Python int or float, or raises InputError naming it."""
+  value = getattr(options, field)
+  ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+  if ok:
+    number = float(value)
+    ok = (math.isfinite(number) and (number >= 0 if zero else number > 0)
+          and (not integer or number.is_integer())
+          and (below is None or number < below) and (at_most is None or number <= at_most))
   if not ok:
     kind = "a whole number" if integer else "a finite number"
-    raise InputError(field, value, f"{kind} {'>= 0' if zero else '> 0'}")
+    bounds = ">= 0" if zero else "> 0"
+    bounds += f" and < {below:g}" if below is not None else ""
+    bounds += f" and <= {at_most:g}" if at_most is not None else ""
+    raise InputError(field, value, f"{kind} {bounds}")
+  object.__setattr__(options, field, int(number) if integer else number)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,7 +65,8 @@ class EnvOptions:
 
   Attributes:
     scenario: a tracking scenario (``steps``, ``onoff``, ``gait``) whose reference the knee
-      tracks and whose duration is the time limit (truncation); or None with ``reference_csv``.
+      tracks and whose duration is the time limit (truncation); None: ``steps``, or the CSV of
+      ``reference_csv`` when that is given.
     reference_csv: a CSV ``time_s,angle_deg`` to track instead (``fesmj run --reference``).
     profile, preset, device, sensor: as ``fesmj run --profile/--preset/--stimulator/--sensor``
       (None: the profile's or fesmj's defaults; ``paper`` preset, ideal loop).
@@ -68,7 +85,7 @@ class EnvOptions:
     overrides: more ``--set KEY=VALUE`` pairs (a plant field, ``stim.*``, ``sensor.*``).
   """
 
-  scenario: str | None = "steps"
+  scenario: str | None = None
   reference_csv: str | None = None
   profile: str | None = None
   preset: str | None = None
@@ -94,18 +111,15 @@ class EnvOptions:
     for name in ("pulse_width_action", "observe_state"):
       if not isinstance(getattr(self, name), bool):
         raise InputError(name, getattr(self, name), "True or False")
-    r = self.randomize
-    if not (isinstance(r, (int, float)) and not isinstance(r, bool) and math.isfinite(r)
-            and 0.0 <= r < 1.0):
-      raise InputError("randomize", r, "a fraction 0 <= FRACTION < 1")
-    _positive("timestep_s", self.timestep_s)
+    _number(self, "randomize", zero=True, below=1.0)
+    _number(self, "timestep_s")
     if self.control_period_s is not None:
-      _positive("control_period_s", self.control_period_s)
-    _positive("preview", self.preview, integer=True, zero=True)
-    _positive("error_scale_deg", self.error_scale_deg)
-    w = self.charge_weight
-    if not (isinstance(w, (int, float)) and not isinstance(w, bool) and 0.0 <= w <= 1.0):
-      raise InputError("charge_weight", w, "a weight 0 <= w <= 1 (the reward stays in [0, 1])")
+      _number(self, "control_period_s")
+    _number(self, "preview", integer=True, zero=True)
+    _number(self, "error_scale_deg")
+    _number(self, "charge_weight", zero=True, at_most=1.0)  # keeps the reward within [0, 1]
+    if self.scenario is None and self.reference_csv is None:
+      object.__setattr__(self, "scenario", DEFAULT_SCENARIO)
     pairs = self.overrides
     if isinstance(pairs, dict):
       object.__setattr__(self, "overrides", tuple((str(k), str(v)) for k, v in pairs.items()))

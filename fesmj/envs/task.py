@@ -16,6 +16,7 @@ import numpy as np
 
 from fesmj.envs.options import (CONTROL_SPEC, DEFAULT_CONTROL_PERIOD_S, RECORD_SPEC,
                                 VELOCITY_BOUND_RAD_S, EnvOptions)
+from fesmj.errors import InputError
 
 if TYPE_CHECKING:
   from fesmj.envs.episode import Episode
@@ -47,9 +48,14 @@ class KneeTask:
     self.n_total = steps_for(self.scenario.duration_s, self.h, "scenario duration_s")
     device = self.stim.profile is not None
     if options.control_period_s is None:
-      self.control_period_steps = (None if device else
-                                   period_to_steps(DEFAULT_CONTROL_PERIOD_S, self.h,
-                                                   "control_period_s"))
+      self.control_period_steps = None
+      if not device:
+        try:
+          self.control_period_steps = period_to_steps(DEFAULT_CONTROL_PERIOD_S, self.h)
+        except InputError:  # the default period does not fit the chosen step: say both
+          raise InputError("timestep_s", self.h, f"a step that divides the default control "
+                           f"period {DEFAULT_CONTROL_PERIOD_S:g} s of the ideal stimulator, or "
+                           "set control_period_s to a multiple of it") from None
     else:
       self.control_period_steps = period_to_steps(options.control_period_s, self.h,
                                                   "control_period_s")

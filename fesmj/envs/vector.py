@@ -14,6 +14,8 @@ guarantees the batch is bit-identical to one ``MjData`` per simulation at any th
 the delivery and sensor stages are the single env's, so sub-env i equals a single env reset with
 the same seed and given the same actions, bit for bit (tested).
 
+Pickling: a vector env cannot be pickled (a clear TypeError); single envs can.
+
 Seeds: ``reset(seed=s)`` seeds sub-env i with s + i (as Gymnasium's ``SyncVectorEnv``).
 Autoreset: Gymnasium's ``NEXT_STEP`` mode: the step after a sub-env's episode ended resets it
 (its action is ignored; reward 0, not terminated, not truncated). ``info`` is Gymnasium's vector
@@ -202,6 +204,8 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     """A tuple of each sub-env's frame (:meth:`fesmj.envs.knee.KneeFESEnv.render`)."""
     if self.render_mode is None:
       return None
+    if any(e is None for e in self.episodes):
+      raise RuntimeError("call reset() before render()")
     from fesmj.render.scene import KneeView
     frames = []
     for i, episode in enumerate(self.episodes):
@@ -215,6 +219,10 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
       frames.append(view.frame(knee["theta"], float(self.task.ref[n_now]),
                                view.activation((knee["F_q"], knee["F_h"]))))
     return tuple(frames)
+
+  def __getstate__(self):
+    raise TypeError("a KneeFESVectorEnv cannot be pickled (MuJoCo's Batch holds its state); "
+                    "pickle single envs (fesmj.envs.KneeFESEnv), which restore their future")
 
   def close_extras(self, **kwargs):
     for view in self._views.values():
