@@ -23,7 +23,8 @@ traceback and still writes its ``--out`` folder; a command whose only output was
 
 One module per verb (:mod:`fesmj.cli.run`, ``compare``, ``render``, ``sweep``, ``bench``,
 ``listing``, ``validate``, ``record``, ``identify``), each with ``add_parser(sub)`` and
-``run(args) -> status``; shared option helpers in :mod:`fesmj.cli.options`. The command line calls only public names of the library.
+``run(args) -> status``; shared option helpers in :mod:`fesmj.cli.options`. The command line
+calls only public names of the library.
 
 May use: every fesmj module and :mod:`controllers` (the command line is the top layer: it
 resolves names), through their public names.
