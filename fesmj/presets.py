@@ -14,8 +14,9 @@ RunConfig`), so each can still be changed.
 
 A preset file (``--preset FILE``, :func:`load_preset_file`; ``fesmj identify --out`` writes
 one) is a JSON or TOML object ``{"base": NAME, "description": TEXT, "settings": {KEY: {"value":
-VALUE, "source": TEXT}}}``: a named preset and dotted settings applied after its own, each with
-its source.
+VALUE, "source": TEXT}}, "command": [...]}``: a named preset and dotted settings applied after
+its own, each with its source (``command``, the command line that wrote it, is a note). A key
+not among these (a misspelt ``settings``) is refused, naming it.
 
 May use: :mod:`fesmj.errors`.
 """
@@ -27,7 +28,11 @@ import dataclasses
 from fesmj.errors import InputError
 
 __all__ = ["Preset", "PRESETS", "preset_overrides", "preset_body", "load_preset_file",
-           "is_preset_file"]
+           "is_preset_file", "PRESET_FILE_KEYS"]
+
+#: The keys of a preset file (module docstring; ``command`` is the command that wrote it, a
+#: note). Any other is refused, naming it.
+PRESET_FILE_KEYS = ("base", "description", "settings", "command")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,6 +181,10 @@ def load_preset_file(path: str) -> tuple[Preset, str]:
     content = tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
   except (UnicodeDecodeError, ValueError) as err:
     raise InputError("--preset", path, f"a JSON or TOML preset file ({err})") from None
+  if isinstance(content, dict) and set(content) - set(PRESET_FILE_KEYS):
+    unknown = sorted(set(content) - set(PRESET_FILE_KEYS))
+    # A misspelt "settings" would otherwise run the base preset as if it were the file's.
+    raise InputError(f"{path} keys", ",".join(unknown), f"only {', '.join(PRESET_FILE_KEYS)}")
   if not isinstance(content, dict) or content.get("base") not in PRESETS:
     raise InputError(f"{path} base", content.get("base") if isinstance(content, dict) else
                      content, f"one of {', '.join(PRESETS)}")

@@ -121,6 +121,10 @@ def _csv(rows, header="time_s,current_q_ma,current_h_ma,pulse_width_us,torque_nm
     (_csv(["0,0,0,300,0", "0.001,nan,0,300,0"]), "line 3 current_q_ma"),
     (_csv(["0,0,0,300,0", "0.001,250,0,300,0"]), "line 3 current_q_ma"),
     (_csv(["0,0,0,300,0", "0.001,0,0,600,0"]), "line 3 pulse_width_us"),
+    (_csv(["0,0,0,300,0,1", "0.001,0,0,300,0,2"],
+          "time_s,current_q_ma,current_h_ma,pulse_width_us,torque_nm,torque_nm"), "repeated"),
+    (_csv(["0,0,0,300,0", "0.001,0,0,300,0,7"]), "line 3"),   # a row with an extra field
+    (_csv(["0,0,0,300,0", "0.001,0,0,300"]), "line 3"),       # a row one field short
 ])
 def test_a_malformed_recording_is_a_one_line_error(tmp_path, capsys, text, field):
   path = tmp_path / "bad.csv"
@@ -130,6 +134,92 @@ def test_a_malformed_recording_is_a_one_line_error(tmp_path, capsys, text, field
   err = capsys.readouterr().err
   assert len(err.strip().splitlines()) == 1 and err.startswith("fesmj: error: bad.csv")
   assert field in err
+
+
+def test_a_spreadsheets_byte_order_mark_is_skipped_and_values_print_as_plain_numbers(tmp_path,
+                                                                                    capsys):
+  from fesmj.config import RunConfig
+  from fesmj.identify.recording import parse_recording
+  stim = RunConfig.parse({}, preset="paper").stimulation
+  text = "# kind=isometric\n" + _csv(["0,0,0,300,0.5", "0.001,12,0,300,1.5"])
+  plain = parse_recording(text.encode(), "a.csv", stim)
+  marked = parse_recording(b"\xef\xbb\xbf" + text.encode(), "b.csv", stim)
+  assert marked.header == plain.header == {"kind": "isometric"}
+  assert np.array_equal(marked.measured["torque_nm"], [0.5, 1.5])
+  path = tmp_path / "neg.csv"
+  path.write_text(_csv(["0,0,0,300,0", "0.001,-5,0,300,0"]))
+  capsys.readouterr()
+  assert main(["identify", str(path), "--fit", "quadriceps.max_force_n"]) == 2
+  err = capsys.readouterr().err
+  assert "current_q_ma=-5.0 is not allowed" in err and "np.float64" not in err
+
+
+def test_a_delay_that_starts_at_0_is_fitted(tmp_path, capsys):
+  # The paper's EMD is 0: the fit's finite difference must still probe it (by a physics step).
+  path = tmp_path / "emd.csv"  # the paper knee but for the two fitted (the others exact)
+  assert main(["record", "emd", str(path), "--set", "quadriceps.electromechanical_delay_s=0.025",
+               "--set", "quadriceps.max_force_n=1200.0"]) == 0
+  out = _identify_json(capsys, str(path), "--fit",
+                       "quadriceps.electromechanical_delay_s,quadriceps.max_force_n")
+  emd = out["estimates"]["quadriceps.electromechanical_delay_s"]
+  assert emd["start"] == 0.0 and emd["identifiable"] and not emd["at_bound"]
+  assert abs(emd["value"] / 0.025 - 1) < 0.05 and emd["ci95"][0] <= 0.025 <= emd["ci95"][1]
+  f0 = out["estimates"]["quadriceps.max_force_n"]
+  assert abs(f0["value"] / 1200.0 - 1) < 0.05 and f0["ci95"][0] <= 1200.0 <= f0["ci95"][1]
+
+
+def test_record_refuses_settings_its_protocol_ignores_and_names_the_backend_it_used(tmp_path,
+                                                                                   capsys):
+  for protocol, bad in (("emd", "scenario.duration_s=3"), ("emd", "ctrl.kind=pid"),
+                        ("twitches", "sensor.noise_sd_deg=0.5"),
+                        ("steps", "scenario.duration_s=3")):
+    path = tmp_path / f"{protocol}.csv"
+    capsys.readouterr()
+    assert main(["record", protocol, str(path), "--set", bad]) == 2, bad
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and bad.partition("=")[0] in err
+    assert not path.exists()
+  from fesmj.config import RunConfig
+  from fesmj.identify.recording import read_recording
+  stim = RunConfig.parse({}, preset="paper").stimulation
+  iso = _record(tmp_path, "emd", "--backend", "analytic", "--duration-s", "0.3")
+  free = _record(tmp_path, "multisine", "--backend", "analytic", "--duration-s", "0.3",
+                 "--timestep-s", "1e-3", "--set", "sensor.noise_sd_deg=0.3")
+  assert read_recording(iso, stim).header["backend"] == "isometric"  # no MuJoCo, no twin
+  header = read_recording(free, stim).header
+  assert header["backend"] == "analytic" and header["set.sensor.noise_sd_deg"] == "0.3"
+
+
+def _fesmj_command(tmp_path):
+  """A script named ``fesmj``, so that fesmj installs the command's start-up SIGINT handler."""
+  import sys
+  script = tmp_path / "bin" / "fesmj"
+  script.parent.mkdir()
+  script.write_text("import sys\nfrom fesmj.cli import main\nsys.exit(main())\n")
+  return [sys.executable, str(script)]
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_real_signal_during_the_fit_leaves_no_out_folder(tmp_path, signame):
+  import os
+  import signal
+  import subprocess
+  import time
+  from pathlib import Path
+  path = _record(tmp_path, "twitches")
+  out = tmp_path / "fit"
+  env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+  proc = subprocess.Popen([*_fesmj_command(tmp_path), "identify", str(path), "--fit", FIVE,
+                           "--out", str(out)], env=env, stderr=subprocess.PIPE, text=True)
+  deadline = time.monotonic() + 120
+  while not out.exists() and proc.poll() is None and time.monotonic() < deadline:
+    time.sleep(0.05)
+  assert out.exists(), "the fit never claimed its --out folder"
+  proc.send_signal(getattr(signal, signame))
+  _, err = proc.communicate(timeout=120)
+  signum = getattr(signal, signame).value
+  assert proc.returncode == 128 + signum, err
+  assert f"interrupted ({signame})" in err and not out.exists()
 
 
 def test_an_interrupted_fit_leaves_no_preset(tmp_path, monkeypatch, capsys):
@@ -193,6 +283,11 @@ def test_preset_files_in_json_and_toml_load_alike_and_need_a_source(tmp_path):
       "quadriceps.max_force_n": {"value": "1111"}}}))
   with pytest.raises(InputError, match="settings.quadriceps.max_force_n"):
     RunConfig.parse({}, preset=str(tmp_path / "q.json"))
+  (tmp_path / "typo.json").write_text(json.dumps({"base": "paper", "setings": {
+      "quadriceps.max_force_n": {"value": "1111", "source": "[test] a value"}}}))
+  with pytest.raises(InputError, match="setings") as err:
+    RunConfig.parse({}, preset=str(tmp_path / "typo.json"))
+  assert err.value.field.endswith("keys") and "settings" in err.value.allowed
   (tmp_path / "r.json").write_text(json.dumps({"base": "nobody"}))
   with pytest.raises(InputError, match="base"):
     RunConfig.parse({}, preset=str(tmp_path / "r.json"))

@@ -72,11 +72,63 @@ def run(args) -> int:
   for key in bounds:
     if key not in keys:
       raise InputError("--bound", key, f"a key of --fit ({', '.join(keys)})")
-  with claimed(args.out):
+  if args.out is None:  # nothing to clean up: an interrupt ends the command at once
     ident = identify(args.recordings, keys, preset=args.preset, overrides=overrides,
                      backend=args.backend, timestep_s=args.timestep_s, bounds=bounds)
-    return report_result(args, ident.as_json(), lambda: _summary(ident),
-                         lambda: _write(args.out, ident))
+    return report_result(args, ident.as_json(), lambda: _summary(ident), lambda: None)
+  stop = _SignalStop()  # before the claim: no signal can end the command between the two
+  try:
+    with claimed(args.out):
+      try:
+        ident = identify(args.recordings, keys, preset=args.preset, overrides=overrides,
+                         backend=args.backend, timestep_s=args.timestep_s, bounds=bounds,
+                         progress=lambda _: stop.check())
+        stop.check()
+      finally:
+        stop.restore()  # the writers clean up after a KeyboardInterrupt of their own
+      return report_result(args, ident.as_json(), lambda: _summary(ident),
+                           lambda: _write(args.out, ident))
+  except _Stopped as err:
+    import signal
+    name = signal.Signals(err.signum).name
+    print(f"fesmj: interrupted ({name}); nothing written, {args.out} is as it was",
+          file=sys.stderr, flush=True)
+    return 128 + err.signum  # the shell's convention: 130, 143
+  finally:
+    stop.restore()
+
+
+class _Stopped(Exception):
+  """The fit was stopped by signal ``signum`` (SIGINT or SIGTERM)."""
+
+  def __init__(self, signum: int):
+    super().__init__(signum)
+    self.signum = signum
+
+
+class _SignalStop:
+  """While a fit writes to ``--out``: SIGINT and SIGTERM are noted, and :meth:`check` (called
+  before each simulation) raises :class:`_Stopped`, so that the claimed folder's cleanup runs
+  for both alike. A flag, not an exception raised in the handler: the simulation runs inside
+  MuJoCo's callbacks and compiled code, where an exception can be swallowed or printed
+  (:func:`fesmj.cli.options.restore_interrupt_handler`); the fit stops at the next simulation."""
+
+  def __init__(self):
+    import signal
+    self.caught: list[int] = []
+    self.previous = {}
+    for signum in (signal.SIGINT, signal.SIGTERM):
+      self.previous[signum] = signal.signal(signum, lambda n, _frame: self.caught.append(n))
+
+  def check(self) -> None:
+    if self.caught:
+      raise _Stopped(self.caught[0])
+
+  def restore(self) -> None:
+    import signal
+    for signum, handler in self.previous.items():
+      signal.signal(signum, signal.SIG_DFL if handler is None else handler)
+    self.previous = {}
 
 
 def _summary(ident) -> None:

@@ -48,14 +48,12 @@ def run(args) -> int:
   from fesmj.config import RunConfig, SolverOptions, parse_override_args
   from fesmj.errors import InputError
   from fesmj.identify.model import BACKENDS
-  from fesmj.identify.protocols import make_recording
+  from fesmj.identify.protocols import check_settings, make_recording
   from fesmj.identify.recording import recording_bytes
   from fesmj.outputs.files import atomic_write
-  overrides = {"sensor.kind": args.sensor, **parse_override_args(args.overrides)}
-  for key in ("stim.device", "stim.command_latency_s"):
-    if key in overrides:  # a recording holds what was delivered, replayed on the ideal one
-      raise InputError(key, overrides[key], "the ideal stimulator's (fesmj record writes the "
-                       "delivered stimulation, which fesmj identify replays as it is)")
+  settings = parse_override_args(args.overrides)
+  check_settings(args.protocol, settings)  # none the protocol would ignore reaches the header
+  overrides = {"sensor.kind": args.sensor, **settings}
   if args.backend not in BACKENDS:
     raise InputError("--backend", args.backend, f"one of {', '.join(BACKENDS)}")
   config = RunConfig.parse(overrides, preset=args.preset, seed=args.seed,
@@ -63,7 +61,7 @@ def run(args) -> int:
                                                 timestep_s=args.timestep_s))
   header = {"command": " ".join(["fesmj", "record", *sys.argv[2:]]),
             "preset": args.preset or "paper",
-            **{f"set.{k}": v for k, v in parse_override_args(args.overrides).items()}}
+            **{f"set.{k}": v for k, v in settings.items()}}
   recording = make_recording(args.protocol, config, backend=args.backend,
                              duration_s=args.duration_s, torque_noise_nm=args.torque_noise_nm,
                              name=Path(args.out).name, header=header)

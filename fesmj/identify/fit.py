@@ -17,7 +17,10 @@ takes fesmj's own simulation as a plain function.
 
 Each parameter is scaled by its starting value (z = x / x0), so that the finite-difference step
 (relative 1e-6, [choice]; one physics step for a delay, which the loop rounds to whole steps) and
-the tolerances mean the same for a force in N and a rate in 1/s. The residual of a channel is
+the tolerances mean the same for a force in N and a rate in 1/s. A parameter that starts at 0
+(the paper's electromechanical delay) is scaled by its bound width w instead and measured from
+one width below its start (z = (x + w) / w, so z = 1 at the start): a relative step of a z near
+0 would probe nothing. The residual of a channel is
 divided by its noise SD (the recording's header, else estimated from a first fit's residual, then
 refitted: a two-stage weighted fit).
 
@@ -213,9 +216,13 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
   scale = np.where(start != 0, np.abs(start), np.where(np.isfinite(hi - lo), hi - lo, 1.0))
   steps = np.array([max(_DIFF_STEP, timestep_s / s) if k.endswith("_delay_s") else _DIFF_STEP
                     for k, s in zip(keys, scale)])
-  z_lo, z_hi = lo / scale, hi / scale
+  # A parameter that starts at 0 (the paper's electromechanical delay) is measured from one
+  # scale below its start, so that it starts at z = 1 as the others do: scipy's relative
+  # diff_step is that fraction of |z|, which at z ~ 0 would be no step at all.
+  origin = np.where(start != 0, 0.0, start - scale)
+  z_lo, z_hi = (lo - origin) / scale, (hi - origin) / scale
   inside = lambda z: 1e-9 * np.abs(np.where(np.isfinite(z), z, 0.0)) + 1e-12  # noqa: E731
-  z0 = np.clip(start / scale, z_lo + inside(z_lo), z_hi - inside(z_hi))
+  z0 = np.clip((start - origin) / scale, z_lo + inside(z_lo), z_hi - inside(z_hi))
   channels = [(r, c) for r in recordings for c in r.channels]
   count = [0]
 
@@ -223,7 +230,7 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
     count[0] += 1
     if progress is not None:
       progress(count[0])
-    config = make_config(dict(zip(keys, (float(v) for v in z * scale))))
+    config = make_config(dict(zip(keys, (float(v) for v in z * scale + origin))))
     return {id(r): predict(r, config) for r in recordings}
 
   size = sum(len(r.time_s) for r, _ in channels)
@@ -279,7 +286,7 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
         sd[(id(r), c)] = max(rms, 1e-9 * max(float(np.abs(r.measured[c]).max()), 1e-12))
     if len(channels) > 1:  # (one channel: a weight scales J and the residual alike, and the
       z, result, jac, active = solve(z)  # intervals with them: no refit needed)
-  x = z * scale
+  x = z * scale + origin
   if np.all(result.fun == DIVERGED_RESIDUAL):
     raise InputError("--fit", ",".join(keys), "parameters at which the knee can replay the "
                      "recordings (the fit ended where the simulation diverges: give --bound)")
@@ -296,7 +303,7 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
   for i, key in enumerate(keys):
     half = t95 * sd_x[i]
     ok = bool(math.isfinite(half) and half < IDENTIFIABLE_REL_CI * abs(x[i]))
-    near = 1e-6 * max(abs(x[i]), 1e-12)
+    near = 1e-6 * (max(abs(x[i]), 1e-12) if start[i] != 0 else scale[i])
     at_bound = bool(active[i] != 0 or x[i] - lo[i] <= near or hi[i] - x[i] <= near)
     estimates.append(Estimate(key, float(x[i]), (float(x[i] - half), float(x[i] + half))
                               if math.isfinite(half) else None, float(sd_x[i]), ok, at_bound,

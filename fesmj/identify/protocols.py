@@ -29,7 +29,9 @@ sensor's (``sensor.*``: its Gaussian noise :func:`fesmj.sensors.sensor_noise` fr
 then its quantisation, ``r floor(x/r + 1/2)``) and, for a torque, Gaussian noise of
 ``torque_noise_nm`` from the seed's second stream. A recording's time stamps are the samples'
 acquisition times, so the sensor's latency and sample-and-hold (what a controller sees) do not
-enter.
+enter. The header names the backend that made the recording: ``isometric`` for an isometric
+protocol (the muscle law with the knee held, whatever ``backend``); :func:`check_settings`
+refuses the settings a protocol would ignore.
 
 May use: :mod:`fesmj.identify`, :mod:`fesmj.loop`, :mod:`fesmj.scenarios`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.sensors`, :mod:`fesmj.tracking`, :mod:`fesmj.config`,
@@ -46,7 +48,8 @@ from fesmj.errors import InputError
 from fesmj.identify.recording import Recording
 
 __all__ = ["PROTOCOLS", "make_recording", "TORQUE_NOISE_NM", "SAMPLE_PERIOD_S",
-           "TORQUE_SAMPLE_PERIOD_S"]
+           "TORQUE_SAMPLE_PERIOD_S", "FREE_KNEE_PROTOCOLS", "check_settings",
+           "ISOMETRIC_BACKEND"]
 
 #: The protocols, each with a line of what it identifies.
 PROTOCOLS = {
@@ -58,6 +61,11 @@ PROTOCOLS = {
     "multisine": "free knee, quadriceps multisine current: quadriceps and body",
     "steps": "free knee, the paper's steps in closed loop",
 }
+#: The protocols of a free knee (the others hold the knee isometric).
+FREE_KNEE_PROTOCOLS = ("pendulum", "multisine", "steps")
+#: The ``backend`` a recording's header names for an isometric protocol, which runs neither
+#: MuJoCo nor the twin but the muscle law with the knee held (:mod:`fesmj.identify.model`).
+ISOMETRIC_BACKEND = "isometric"
 #: Sample period (s) of a free knee's angle [choice]: 100 Hz, the goniometer's rate.
 SAMPLE_PERIOD_S = 0.01
 #: Sample period (s) of an isometric torque [choice]: 1 kHz, the usual acquisition rate of an
@@ -122,6 +130,29 @@ def _stimulation(protocol: str, stim, duration_s: float | None):
   raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
 
 
+def check_settings(protocol: str, overrides) -> None:
+  """Refuses the ``--set`` settings ``protocol`` would ignore, so that a recording's header lists
+  only settings that made it: a device or command latency (the recording holds the delivered
+  stimulation, replayed on the ideal stimulator), ``ctrl.*`` and ``scenario.*`` but for
+  ``steps`` (the only protocol with a controller and a scenario; its length is
+  ``--duration-s``), and ``sensor.*`` for an isometric protocol (no angle is measured)."""
+  if protocol not in PROTOCOLS:
+    raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
+  for key, value in overrides.items():
+    if key in ("stim.device", "stim.command_latency_s"):
+      raise InputError(key, value, "the ideal stimulator's (fesmj record writes the delivered "
+                       "stimulation, which fesmj identify replays as it is)")
+    if key.startswith(("ctrl.", "scenario.")) and protocol != "steps":
+      raise InputError(key, value, f"a setting {protocol} uses: only steps runs a controller "
+                       "and a scenario (a recording's length: --duration-s)")
+    if key in ("scenario.name", "scenario.duration_s"):
+      raise InputError(key, value, "a setting steps uses: its scenario is steps, its length "
+                       "--duration-s")
+    if key.startswith("sensor.") and protocol not in FREE_KNEE_PROTOCOLS:
+      raise InputError(key, value, f"a setting {protocol} uses: an isometric protocol measures "
+                       "a torque, no angle sensor acts (its noise: --torque-noise-nm)")
+
+
 def make_recording(protocol: str, config, *, backend: str = "mujoco",
                    duration_s: float | None = None, torque_noise_nm: float = TORQUE_NOISE_NM,
                    name: str | None = None, header: dict | None = None) -> Recording:
@@ -151,7 +182,8 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
                      initial_angle_deg=initial, knee_angle_deg=90.0)
     truth = predict(bare, config, backend=backend)
   measured, noise_sd = _with_noise(truth, config, torque_noise_nm)
-  meta = {"protocol": protocol, "backend": backend, "seed": str(config.seed),
+  meta = {"protocol": protocol, "backend": backend if kind == "free" else ISOMETRIC_BACKEND,
+          "seed": str(config.seed),
           **(header or {})}
   return Recording(name=name or f"{protocol}.csv", time_s=time_s, current_q_ma=i_q,
                    current_h_ma=i_h, pulse_width_us=pw, measured=measured, kind=kind,

@@ -18,9 +18,11 @@ first measured angle), ``knee_angle_deg`` (an isometric knee's angle; default 90
 recording's residual; when absent the fit estimates it from its own residual).
 
 :func:`read_recording` refuses, in one :class:`~fesmj.errors.InputError` naming the file, the
-column and the row: a missing column, a value that is not a finite number, time that does not
-increase, and a stimulation the stimulator could not deliver (:func:`fesmj.stimulator.
-check_command` against the run's :class:`~fesmj.stimulator.StimulationParams`).
+column and the row: a missing or repeated column, a row with more or fewer values than
+columns, a value that is not a finite number, time that does not increase, and a stimulation
+the stimulator could not deliver (:func:`fesmj.stimulator.check_command` against the run's
+:class:`~fesmj.stimulator.StimulationParams`). A UTF-8 byte-order mark (a spreadsheet's) is
+skipped.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.stimulator`, :mod:`fesmj.outputs`, numpy.
 """
@@ -124,7 +126,7 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
   """:func:`read_recording` of a file's bytes ``data``; ``name`` names it in errors."""
   from fesmj.stimulator import StimulationCommand, check_command
   try:
-    text = data.decode("utf-8")
+    text = data.decode("utf-8-sig")  # -sig: the byte-order mark a spreadsheet writes first
   except UnicodeDecodeError:
     raise InputError(name, "(binary data)", "a UTF-8 CSV file") from None
   lines = text.splitlines()
@@ -143,6 +145,10 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
     raise InputError(name, "(no columns)", "a CSV with a header row: time_s, "
                      f"{', '.join(STIMULATION_COLUMNS)} and angle_deg or torque_nm")
   columns = [c.strip() for c in rows[0]]
+  repeated = sorted({c for c in columns if columns.count(c) > 1})
+  if repeated:  # which of two angle_deg columns was measured is not ours to guess
+    raise InputError(f"{name} columns", ",".join(columns),
+                     f"each column once ({', '.join(repeated)} repeated)")
   for needed in ("time_s", *STIMULATION_COLUMNS):
     if needed not in columns:
       raise InputError(f"{name} columns", ",".join(columns), f"a column {needed!r} (needed: "
@@ -156,10 +162,10 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
   values = {c: np.empty(len(rows) - 1) for c in wanted}
   for r, row in enumerate(rows[1:]):
     line = body_start + r + 2  # the file's line number (1-based, after the column names)
+    if len(row) != len(columns):  # a missing or extra field shifts the values: refuse the row
+      raise InputError(f"{name} line {line}", ",".join(row), f"one value per column "
+                       f"({len(columns)} columns, this row has {len(row)})")
     for c in wanted:
-      if index[c] >= len(row):
-        raise InputError(f"{name} line {line}", ",".join(row), f"a value in every column "
-                         f"({len(columns)} columns)")
       values[c][r] = _number(row[index[c]].strip(), f"{name} line {line} {c}")
   t = values["time_s"]
   if len(t) < 2:
@@ -170,8 +176,9 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
     raise InputError(f"{name} line {body_start + bad + 3} time_s", float(t[bad + 1]),
                      f"a time after the previous sample's {t[bad]:g} s (time must increase)")
   for r in range(len(t)):
-    command = StimulationCommand(values["current_q_ma"][r], values["current_h_ma"][r],
-                                 values["pulse_width_us"][r])
+    command = StimulationCommand(float(values["current_q_ma"][r]),
+                                 float(values["current_h_ma"][r]),
+                                 float(values["pulse_width_us"][r]))
     try:
       check_command(command, stim, float(t[r]))
     except InputError as err:
