@@ -10,8 +10,8 @@ fitted from the starting knee over all nine parameters (:func:`fesmj.identify.id
 that the report says, per protocol, which parameters it identifies (a 95 % interval narrower
 than half the value), each estimate's error against the truth and whether its interval covers
 it. Free knees are replayed on the analytic twin and every run takes a 1 ms step (recording and
-fit alike) [choice: the study's cost; ``tests/test_identify.py`` holds the MuJoCo path and the
-MJCF's step to the same recovery bars].
+fit alike) [choice: the study's cost; a slow test of ``tests/test_identify.py`` checks the
+MuJoCo path at the MJCF's step on a noisy multisine, docs/identification.md says to which bars].
 
 Writes FILE (default docs/data/identify_study.json); ``python scripts/docs_pages.py --write``
 renders the page's table from it. About two minutes on two shared cores; ``--quick`` (two

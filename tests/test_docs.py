@@ -235,6 +235,10 @@ NOT_RESULTS = {
         "everything at a 1 ms step",                   # the study's step (an input)
         "recovered within 5 % and",                    # the recovery bars
         "(within 0.5 % without noise",
+        "one that starts at 0, as the paper's",        # the paper's EMD (an input)
+        "(exit 130 or 143)",                           # the shell's codes of SIGINT, SIGTERM
+        "on a 4 s multisine",                          # the slow test's recording (an input)
+        "Q_th within 5 % of the truth",                # the recovery bar
     ],
 }
 

@@ -89,6 +89,24 @@ def test_free_knee_multisine_on_both_backends_recovers_without_noise(tmp_path, c
         assert e["identifiable"], (backend, key)
 
 
+@pytest.mark.slow
+def test_slow_mujoco_at_the_mjcf_step_with_noise_recovers_the_multisine_parameters(tmp_path,
+                                                                                  capsys):
+  # What docs/identification.md says of the MuJoCo path: a 4 s multisine with the goniometer's
+  # noise, recorded and fitted at the MJCF's 1e-4 s step. K0 is the weakly informed one (its
+  # interval is about +-25 %, it trades off with U_c): its interval must cover the truth, the
+  # others' must too and they must be within 5 %.
+  four = [k for k in TRUTH if k != "stim.relaxation_rate_per_s"]  # U_r never acts here
+  path = _record(tmp_path, "multisine", "--duration-s", "4")
+  out = _identify_json(capsys, str(path), "--fit", ",".join(four))
+  for key in four:
+    e, truth = out["estimates"][key], TRUTH[key]
+    assert e["identifiable"] and e["ci95"][0] <= truth <= e["ci95"][1], (key, e)
+    if key != "quadriceps.max_stiffness_n_per_m":
+      assert abs(e["value"] / truth - 1) < 0.05, (key, e)
+  assert 0.18 < out["residual_rms"][path.name]["angle_deg"] < 0.22  # the sensor's 0.2 deg
+
+
 def test_a_parameter_the_recording_cannot_inform_is_reported_not_identifiable(tmp_path, capsys):
   path = _record(tmp_path, "isometric_timing")  # quadriceps only: the hamstrings never act
   out = _identify_json(capsys, str(path), "--fit", "quadriceps.max_force_n,hamstrings.max_force_n")
@@ -358,3 +376,15 @@ def test_protocol_study_script_says_which_protocol_identifies_which_parameter(tm
     e = rows["twitches"][key]
     assert e["identifiable"] and abs(e["error_pct"]) < 5, key
   assert "| twitches | — |" in study.table(results)
+
+
+def test_the_identification_page_states_the_identifiability_rule_beside_its_table():
+  from pathlib import Path
+
+  from fesmj.identify.fit import IDENTIFIABLE_REL_CI
+  text = (Path(__file__).resolve().parents[1] / "docs" / "identification.md").read_text()
+  before = text.split("<!-- begin generated: scripts/identify_study.py: table -->")[0]
+  section = " ".join(before.rsplit("\n## ", 1)[1].split())  # the table's section, one line
+  assert section.startswith("Which protocol identifies which parameter")
+  assert IDENTIFIABLE_REL_CI == 0.5  # the page says "half": change both together
+  assert "95 % half-width is under half its value (`IDENTIFIABLE_REL_CI`" in section

@@ -26,7 +26,9 @@ def add_parser(sub) -> None:
   rec.add_argument("out", metavar="FILE.csv", help="the recording to write")
   rec.add_argument("--preset", default=None,
                    help=f"plant preset: {', '.join(PRESET_NAMES)} or a preset FILE (default paper)")
-  add_overrides(rec, "a plant or stim.* setting of the recorded knee, or sensor.* (repeatable)")
+  add_overrides(rec, "a plant or stim.* setting of the recorded knee, sensor.* (free knee), or "
+                     "ctrl.* and scenario.* (steps); a setting the protocol ignores is refused "
+                     "(repeatable)")
   rec.add_argument("--sensor", default="goniometer",
                    help="the angle sensor whose noise the recording carries (default goniometer; "
                         "ideal: none)")
