@@ -17,6 +17,7 @@ from typing import Any, Mapping
 
 from controllers.base import (CoContraction, CoContractionParams, Controller, ControlSignals,
                               make_params, sliding_variable)
+from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
 from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
                                    SuperTwisting, SuperTwistingParams)
 from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
@@ -28,12 +29,12 @@ from fesmj.stimulator import StimulationParams
 __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams",
            "PrescribedConvergence", "HOSMParams", "Differentiator", "SuperTwisting",
            "SuperTwistingParams", "FeedforwardMode", "FeedforwardParams",
-           "InverseModelFeedforward", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
+           "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
-    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID)}
+    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC)}
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.
@@ -99,6 +100,12 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
                                           tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
+  if getattr(cls, "needs_model", False):  # a law with a predictor on the twin
+    if feedforward is not None:
+      raise InputError("ctrl.feedforward", ff_params.feedforward.value,
+                       f"none with {name}: its predictor already previews the reference")
+    return cls(params, CoContraction(alloc, stim), period, plant=plant, stim=stim,
+               reference=reference)
   return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)
 
 

@@ -1,0 +1,180 @@
+"""A discrete-time sliding-mode law for the pulse-rate loop: the paper's prescribed-convergence
+law, discretised implicitly (Acary & Brogliato 2010) and evaluated on a predictor of the twin.
+
+**Why.** At 20-50 Hz the explicit discretisations of every sliding-mode law fesmj has chatter:
+the sign of the sliding variable is taken at t_k and held for a whole pulse period, so u
+switches between its bounds once per pulse (docs/loop.md: no controller survives the clinical
+profile). Acary & Brogliato (2010, "Implicit Euler numerical scheme and chattering-free
+implementation of sliding mode systems", Systems & Control Letters 59:284-293; also Acary,
+Brogliato & Orlov 2012, IEEE TAC 57(5):1087-1101) take the set-valued sign at the *next*
+sample instead, u_k in -V_M Sgn(sigma_(k+1)(u_k)): where some |u| <= V_M brings sigma to zero
+that u is chosen (the discrete equivalent control, no chattering), and the bound otherwise
+(the reaching phase, at full effort, in finite time). In the clinical loop a command acts only
+after the command latency and the electromechanical delay, and through a muscle whose force
+lags by ~0.2 s, so "the next sample" is the instant the command has taken effect: sigma is
+evaluated on the twin's prediction (:class:`controllers.twin_predictor.TwinPredictor`, a Smith
+predictor) ``horizon_s`` after the command reaches the muscle, with the command held.
+
+**The law.** With s = (dTheta_d - dTheta) + lambda (Theta_d - Theta) (paper eq. 3) and the
+prescribed convergence curve g(s) = -lambda_1 |s|^rho sign(s) (paper eq. 9), the surface of
+the paper's 2-sliding law is sigma = ds/dt - g(s) = 0, along which s reaches zero in finite time
+(|s|^(1-rho) falls at the rate (1 - rho) lambda_1; Levant 1993, Int. J. Control 58(6)). At the
+sample t_k:
+
+    t_e = t_k + latency + EMD,   t_H = t_e + horizon_s
+    sigma(u) = ds/dt(t_H) - g(s(t_H))   on the twin rolled to t_H with u sent at every period
+    u_k = the root of sigma(u) = 0 in [-V_M, V_M] (bisection), or -V_M sign(sigma) at a bound
+
+The reference is read at t_H (a preview: the reference of a tracking task is known ahead,
+as the inverse-model feedforward also assumes). sigma increases with u (u > 0 extends; s
+grows as the knee extends below a reference), so the root is unique where it exists. The
+direct reading of the paper's law (``hosm`` ``ctrl.form=direct``, u = -V_M sign(sigma)) is this
+law's explicit limit: the same surface, the sign taken at t_k.
+
+**Tuning.** ``scripts/clinical_control.py`` on ``steps --profile clinical`` (MuJoCo, physio
+knee): lambda_1 and rho keep the paper's values; lambda was lowered from the paper's 10/s to
+4/s and the horizon chosen, by the grid that script prints, for the smallest worst-hold RMS
+error with every step settled; the observer gains for a residual decaying over a few samples
+without passing the goniometer's 0.2 deg noise on in full.
+
+Not compiled for fesmj's compiled loop: it runs the Python loop (its predictor is compiled).
+
+May use: :mod:`controllers.base`, :mod:`controllers.hosm`, :mod:`controllers.twin_predictor`,
+:mod:`fesmj.errors`, :mod:`fesmj.plant.params`, :mod:`fesmj.records`, :mod:`fesmj.stimulator`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from controllers.base import Controller, ControlSignals, sign, sliding_variable
+from controllers.hosm import convergence_curve
+from controllers.twin_predictor import TwinPredictor
+from fesmj.errors import InputError
+from fesmj.records import documented, quantity, validate_fields
+
+__all__ = ["ImplicitSMCParams", "ImplicitSMC", "implicit_selection"]
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class ImplicitSMCParams:
+  """Gains of the implicit, predictive prescribed-convergence law (module docstring)."""
+
+  slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
+                                source="[paper] lambda of the sliding variable, eq. 3")
+  convergence_gain: float = quantity(
+      20.0, "(rad/s)^(1-rho)/s", lo=0.0, lo_open=True,
+      source="[paper] lambda_1 of the prescribed convergence curve g, eq. 9")
+  exponent: float = quantity(0.7, "-", lo=0.5, hi=1.0, hi_open=True,
+                             source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
+  max_control: float = quantity(
+      1.0, "-", lo=0.0, lo_open=True, hi=1.0,
+      source="[paper] V_M of the direct reading, the bound of |u| (1: I_max)")
+  horizon_s: float = quantity(
+      0.03, "s", lo=0.0, lo_open=True, hi=2.0,
+      source="[choice] how long after the command reaches the muscle sigma is evaluated: one "
+             "30 Hz pulse period; the best of 0.03, 0.05, 0.1 s on the clinical steps (paper "
+             "and physio knee, scripts/clinical_control.py)")
+  bisection_steps: int = quantity(
+      10, "-", lo=1, hi=40,
+      source="[choice] bisection steps of the root: 2^-10 of the control range is 0.16 mA at "
+             "80 mA, below the RehaStim 2's 2 mA grid")
+  observer_gain: float = quantity(
+      0.3, "-", lo=0.0, hi=1.0,
+      source="[choice] the share of the measured angle's residual fed into the twin's angle at "
+             "each sample: the residual decays over a few samples, the goniometer's 0.2 deg "
+             "noise reaches the twin at 0.3 of its size")
+  velocity_gain_per_s: float = quantity(
+      3.0, "1/s", lo=0.0,
+      source="[choice] the residual's gain on the twin's velocity (a second-order observer, "
+             "its pole pair well inside the unit circle at 30 Hz with observer_gain)")
+  measurement_age_s: float = quantity(
+      0.007, "s", lo=0.0, hi=1.0,
+      source="[choice] the measured angle's age: the goniometer's 2 ms latency and half its "
+             "10 ms sample period (fesmj.sensors.SENSOR_PROFILES)")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+def implicit_selection(sigma, max_control: float, steps: int) -> float:
+  """u in [-V, V] with u in -V Sgn(sigma(u)) for an increasing sigma (Acary & Brogliato 2010):
+  -V where sigma(-V) >= 0, +V where sigma(V) <= 0, else the root of sigma by ``steps``
+  bisections (the midpoint of the last bracket)."""
+  lo, hi = -max_control, max_control
+  if sign(sigma(lo)) >= 0:
+    return lo
+  if sign(sigma(hi)) <= 0:
+    return hi
+  for _ in range(steps):
+    mid = 0.5 * (lo + hi)
+    if sigma(mid) > 0.0:
+      hi = mid
+    else:
+      lo = mid
+  return 0.5 * (lo + hi)
+
+
+class ImplicitSMC(Controller):
+  """The implicit prescribed-convergence law on the twin's predictor (module docstring)."""
+
+  name = "implicit_smc"
+  params_type = ImplicitSMCParams
+  needs_model = True
+
+  def __init__(self, params, allocation, period_s, feedforward=None, *, plant, stim,
+               reference=None):
+    if plant is None:
+      raise InputError("--controller", self.name, "a run with a plant (its twin predicts)")
+    self.plant, self.stim, self.reference = plant, stim, reference
+    self.predictor = TwinPredictor(plant, stim, period_s,
+                                   observer_gain=params.observer_gain,
+                                   velocity_gain_per_s=params.velocity_gain_per_s,
+                                   measurement_age_s=params.measurement_age_s)
+    super().__init__(params, allocation, period_s, feedforward=feedforward)
+
+  def _reset(self) -> None:
+    self.predictor.reset()
+    self._command = None
+
+  def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    """The sample's command: the allocation of u, dithered onto the device's grid."""
+    s, u = self._control(time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
+    self.signals = ControlSignals(s=s, u=u)
+    return self._command
+
+  def _reference(self, time_s, ref_angle_rad, ref_velocity_rad_s):
+    """(Theta_d, dTheta_d, d2Theta_d) at ``time_s``: the reference's, or the last sample's
+    held (no preview) without one."""
+    if self.reference is None:
+      return ref_angle_rad, 0.0, 0.0
+    h = 1e-3
+    angle, rate = self.reference(time_s)
+    accel = (self.reference(time_s + h)[1] - self.reference(time_s - h)[1]) / (2.0 * h)
+    return angle, rate, accel
+
+  def _control(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    p, pred = self.params, self.predictor
+    pred.observe(time_s, angle_rad, velocity_rad_s)
+    t_e = time_s + min(pred.delay_q, pred.delay_h)
+    t_h = t_e + p.horizon_s
+    x_e, _ = pred.predict(t_e)
+    ref, ref_rate, ref_acc = self._reference(t_h, ref_angle_rad, ref_velocity_rad_s)
+
+    def sigma(u: float) -> float:
+      cmd = self.allocation(u)
+      x, acc = pred.predict(t_h, held=(cmd.current_q_ma, cmd.current_h_ma), x0=x_e, t0=t_e)
+      s = sliding_variable(float(x[4]), float(x[5]), ref, ref_rate, p.slope_per_s)
+      ds = (ref_acc - float(acc)) + p.slope_per_s * (ref_rate - float(x[5]))
+      return ds - convergence_curve(s, p.convergence_gain, p.exponent)
+
+    u = implicit_selection(sigma, p.max_control, p.bisection_steps)
+    cmd = self.allocation(u)
+    i_q, i_h = pred.dither(cmd.current_q_ma, cmd.current_h_ma)
+    pred.send(time_s, i_q, i_h)
+    self._command = dataclasses.replace(cmd, current_q_ma=i_q, current_h_ma=i_h)
+    s_now = sliding_variable(angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s,
+                             p.slope_per_s)
+    return s_now, u

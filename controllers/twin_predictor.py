@@ -1,0 +1,223 @@
+"""A predictor on the analytic twin: what the knee will do while the commands already sent are
+still on their way (the stimulator's command latency, the electromechanical delay), and what a
+candidate command would do after that.
+
+On the clinical loop (``--profile clinical``: RehaStim 2 at 30 Hz, 20 ms command latency, 31 ms
+EMD, a goniometer with a low-pass velocity) a command sent at t_k first reaches the muscle at
+t_k + 51 ms, and the muscle's force takes a further ~0.2 s (U_c = 10/s) to follow it
+(docs/loop.md: the EMD is the costliest single effect, and no feedback law of fesmj has a
+predictor). This module is the classical remedy, a Smith predictor (Smith 1957, Chem. Eng. Prog.
+53:217) with a model of the full plant: the controller keeps the twin's state (MODEL.md
+sections 2-5, :mod:`fesmj.twin.kernel`, fatigue and passive moment included) in step with the
+commands it sent, corrected by the measured angle (a Luenberger observer on the angle's
+residual), and rolls it forward through the pending commands.
+
+The twin is driven exactly as :mod:`fesmj.loop.delivery` drives the plant: a command sent at
+t_k is delivered at t_k + latency, on the device's current grid and below its ceiling
+(:func:`fesmj.stimulator.devices.deliverable`), and held for one pulse period; muscle i feels it
+from t_k + latency + EMD_i: a device's pulse train gives u_ch = +U_c for ``pulse_active_s``
+after the pulse's onset (if its current is above 0), -U_r otherwise, the envelope +U_c while
+I > 0; alpha is :func:`fesmj.stimulator.recruited_fraction` of the delivered current. The twin
+is integrated with the classical RK4 step of :func:`fesmj.twin.kernel.rk4_step`, compiled by
+numba (the compiled loop's own :mod:`fesmj.loop.fast_kernel`).
+
+May use: :mod:`fesmj.layouts`, :mod:`fesmj.loop.fast_kernel`, :mod:`fesmj.plant.params`,
+:mod:`fesmj.stimulator`, :mod:`fesmj.jit`, numpy.
+"""
+
+# ruff: noqa: F821 - recruited_fraction, rk4_step and rhs are bound when compiled (_compiled_roll)
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fesmj.layouts import pack_plant
+from fesmj.plant.params import PlantParams
+from fesmj.stimulator import StimulationMode, StimulationParams
+from fesmj.stimulator.devices import deliverable
+
+__all__ = ["TwinPredictor", "MODEL_STEP_S"]
+
+#: [choice] the predictor's RK4 step (s): the MJCF's physics step, so that the twin the
+#: controller integrates is the plant's own discretisation (a 10x coarser step changes the
+#: predicted angle by ~1e-3 deg over 0.2 s on the physio knee, but costs little to avoid).
+MODEL_STEP_S = 1e-4
+
+
+def _inputs(t, times, cur, delay, pw, pulse_train, pulse_active, u_c, u_r, thr, sat, smooth):
+  """(u_ch, alpha) of one muscle at time t from the commands (times, cur) it feels ``delay``
+  after they were sent (module docstring)."""
+  tau = t - delay
+  j = -1
+  for i in range(times.shape[0]):
+    if times[i] <= tau + 1e-12:
+      j = i
+  if j < 0 or cur[j] <= 0.0:
+    return -u_r, 0.0
+  alpha = recruited_fraction(cur[j], pw, thr, sat, smooth)
+  if pulse_train and tau - times[j] >= pulse_active:
+    return -u_r, alpha
+  return u_c, alpha
+
+
+def roll(x0, t0, t1, h, times, cur_q, cur_h, delay_q, delay_h, pw, pulse_train, pulse_active,
+         u_c, u_r, thr, sat, smooth, p, out):
+  """Integrates the twin from x0 at t0 to t1 (steps of about h, inputs held over each step)
+  under the commands (times, cur_q, cur_h) and writes the final state into ``out`` (8,);
+  returns the angular acceleration (rad/s^2) at t1."""
+  n = max(1, int(math.floor((t1 - t0) / h + 0.5)))
+  step = (t1 - t0) / n
+  x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7])
+  for k in range(n):
+    t = t0 + k * step
+    uq, aq = _inputs(t, times, cur_q, delay_q, pw, pulse_train, pulse_active, u_c, u_r, thr,
+                     sat, smooth)
+    uh, ah = _inputs(t, times, cur_h, delay_h, pw, pulse_train, pulse_active, u_c, u_r, thr,
+                     sat, smooth)
+    x = rk4_step(x, uq, aq, uh, ah, step, p)
+  for i in range(8):
+    out[i] = x[i]
+  uq, aq = _inputs(t1, times, cur_q, delay_q, pw, pulse_train, pulse_active, u_c, u_r, thr,
+                   sat, smooth)
+  uh, ah = _inputs(t1, times, cur_h, delay_h, pw, pulse_train, pulse_active, u_c, u_r, thr,
+                   sat, smooth)
+  return rhs(x, uq, aq, uh, ah, p)[5]
+
+
+_COMPILED = []
+
+
+def _compiled_roll():
+  """:func:`roll` compiled with the compiled loop's twin kernel (once per process)."""
+  if not _COMPILED:
+    from fesmj.jit import compile_function
+    from fesmj.loop import fast_kernel
+    inputs = compile_function(_inputs, recruited_fraction=fast_kernel.recruited_fraction)
+    _COMPILED.append(compile_function(roll, _inputs=inputs, rk4_step=fast_kernel.rk4_step,
+                                      rhs=fast_kernel.rhs))
+  return _COMPILED[0]
+
+
+class TwinPredictor:
+  """The twin's state kept in step with the commands sent (module docstring).
+
+  Args:
+    plant: the plant the twin models (its EMDs are the muscles' delays).
+    stim: the stimulation (device, grid, latency, pulse train, recruitment).
+    period_s: the controller's sampling period (s): one command per period.
+    observer_gain: the fraction of the angle residual fed back at each sample (-).
+    velocity_gain_per_s: the residual's gain on the velocity (1/s).
+    measurement_age_s: how old the measured angle is when the controller reads it (s): the
+      sensor's latency plus half its sample period; the residual compares the measurement with
+      the twin's angle that long ago.
+  """
+
+  def __init__(self, plant: PlantParams, stim: StimulationParams, period_s: float, *,
+               observer_gain: float, velocity_gain_per_s: float, measurement_age_s: float):
+    self.p = np.array(pack_plant(plant), dtype=float)
+    self.period_s = float(period_s)
+    self.latency_s = float(stim.command_latency_s)
+    self.delay_q = self.latency_s + plant.quadriceps.electromechanical_delay_s
+    self.delay_h = self.latency_s + plant.hamstrings.electromechanical_delay_s
+    self.pw = float(stim.pulse_width_us)
+    device = stim.profile
+    self.pulse_train = device is not None or stim.mode is StimulationMode.PULSE_TRAIN
+    self.pulse_active_s = float(stim.pulse_active_s)
+    if device is None:
+      self.ceiling_ma, self.grid_ma = float(stim.max_current_ma), 0.0
+      if stim.mode is StimulationMode.PULSE_TRAIN:  # pulses on the stimulator's clock k/f
+        self.pulse_active_s = min(self.pulse_active_s, 1.0 / stim.frequency_hz)
+    else:
+      self.ceiling_ma = min(float(device.current_max_ma), float(stim.max_current_ma))
+      self.grid_ma = float(device.current_step_ma)
+    self.stim_args = (self.pulse_train, self.pulse_active_s, float(stim.contraction_rate_per_s),
+                      float(stim.relaxation_rate_per_s), float(stim.threshold_charge_uc),
+                      float(stim.saturation_charge_uc),
+                      stim.recruitment.value == "smoothstep")
+    self.observer_gain = float(observer_gain)
+    self.velocity_gain_per_s = float(velocity_gain_per_s)
+    self.measurement_age_s = float(measurement_age_s)
+    self.history = max(2, int(math.ceil(max(self.delay_q, self.delay_h) / self.period_s)) + 2)
+    self._roll = _compiled_roll()
+    self.reset()
+
+  def reset(self) -> None:
+    self.x = None
+    self.time_s = 0.0
+    self.sent = []  # (time s, I_q mA, I_h mA) of the recent commands, as delivered
+    self.angles = []  # (time s, twin angle rad) of the recent samples
+    self.residual = [0.0, 0.0]  # the dither's carried rounding residual per muscle (mA)
+
+  def delivered(self, current_ma: float, grid: bool = True) -> float:
+    """The current the device delivers for a command (mA); ``grid=False``: clipped to its
+    ceiling only, as if it had no current grid (a candidate before it is dithered)."""
+    return deliverable(current_ma, self.ceiling_ma, self.grid_ma if grid else 0.0)[0]
+
+  def dither(self, current_q_ma: float, current_h_ma: float) -> tuple[float, float]:
+    """The currents to send for wanted ones, on the device's grid with error feedback (a
+    first-order sigma-delta quantiser, Inose, Yasuda & Murakami 1962): each muscle's rounding
+    residual is carried into its next command, so that over a few pulses the delivered mean
+    is the wanted current, not the nearest grid point (a 2 mA step of the RehaStim 2 moves
+    the physio knee's hold by about a degree)."""
+    sent = []
+    for i, wanted in enumerate((current_q_ma, current_h_ma)):
+      target = wanted + self.residual[i] if wanted > 0.0 else 0.0
+      out = self.delivered(target)
+      self.residual[i] = (target - out) if wanted > 0.0 else 0.0
+      sent.append(out)
+    return sent[0], sent[1]
+
+  def observe(self, time_s: float, angle_rad: float, velocity_rad_s: float) -> None:
+    """Advances the twin to ``time_s`` under the commands sent and corrects it with the
+    measured angle. The first call starts the twin at rest at the measured angle."""
+    if self.x is None:
+      self.x = np.array([0.0, 0.0, 0.0, 0.0, angle_rad, velocity_rad_s, 0.0, 0.0])
+      self.time_s = time_s
+    elif time_s > self.time_s:
+      self._advance(time_s)
+    past = self.time_s - self.measurement_age_s
+    seen = self.x[4]
+    for t, a in self.angles:
+      if t <= past + 1e-12:
+        seen = a
+    residual = angle_rad - seen
+    self.x[4] += self.observer_gain * residual
+    self.x[5] += self.velocity_gain_per_s * residual
+    self.angles = (self.angles + [(self.time_s, float(self.x[4]))])[-self.history - 4:]
+
+  def send(self, time_s: float, current_q_ma: float, current_h_ma: float) -> None:
+    """Records the command sent at ``time_s`` (as the device will deliver it)."""
+    self.sent = (self.sent + [(time_s, self.delivered(current_q_ma),
+                               self.delivered(current_h_ma))])[-self.history:]
+
+  def _arrays(self, extra=()):
+    rows = self.sent + list(extra)
+    if not rows:
+      return np.zeros(0), np.zeros(0), np.zeros(0)
+    a = np.array(rows, dtype=float)
+    return a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
+
+  def _advance(self, time_s: float) -> None:
+    times, cq, ch = self._arrays()
+    out = np.empty(8)
+    self._roll(self.x, self.time_s, time_s, MODEL_STEP_S, times, cq, ch, self.delay_q,
+               self.delay_h, self.pw, *self.stim_args, self.p, out)
+    self.x, self.time_s = out, time_s
+
+  def predict(self, t1: float, held=None, x0=None, t0=None) -> tuple[np.ndarray, float]:
+    """(state at t1, angular acceleration at t1) of the twin from its current state (or x0 at
+    t0) under the commands sent and, with ``held = (I_q, I_h)``, that command sent at every
+    period from now on (below the device's ceiling, off its grid: the dither's mean)."""
+    extra = []
+    if held is not None:
+      q, h = self.delivered(held[0], grid=False), self.delivered(held[1], grid=False)
+      n = int(math.ceil((t1 - self.time_s) / self.period_s)) + 1
+      extra = [(self.time_s + k * self.period_s, q, h) for k in range(n)]
+    times, cq, ch = self._arrays(extra)
+    out = np.empty(8)
+    start_x = self.x if x0 is None else x0
+    start_t = self.time_s if t0 is None else t0
+    acc = self._roll(start_x, start_t, t1, MODEL_STEP_S, times, cq, ch, self.delay_q,
+                     self.delay_h, self.pw, *self.stim_args, self.p, out)
+    return out, acc
