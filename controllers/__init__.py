@@ -18,6 +18,7 @@ from typing import Any, Mapping
 from controllers.base import (CoContraction, CoContractionParams, Controller, ControlSignals,
                               make_params, sliding_variable)
 from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
+from controllers.ilc import ILCImplicitSMC, ILCParams
 from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
                                    SuperTwisting, SuperTwistingParams)
 from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
@@ -29,12 +30,13 @@ from fesmj.stimulator import StimulationParams
 __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams",
            "PrescribedConvergence", "HOSMParams", "Differentiator", "SuperTwisting",
            "SuperTwistingParams", "FeedforwardMode", "FeedforwardParams",
-           "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
+           "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "ILCImplicitSMC", "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
-    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC)}
+    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC,
+                        ILCImplicitSMC)}
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.

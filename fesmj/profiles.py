@@ -10,7 +10,9 @@ can still be changed (``--profile clinical --set stim.frequency_hz=20``).
   command per pulse, its 20 ms command latency, 2 mA steps), an electrogoniometer with a
   low-pass velocity estimate, and the electromechanical delay of FES-evoked quadriceps, on the
   physiological knee (``--preset physio``, :mod:`fesmj.presets`: fatigue, passive moment)
-  unless ``--preset`` says otherwise.
+  unless ``--preset`` says otherwise. ``fesmj run`` under it uses ``implicit_smc`` unless
+  ``--controller`` says otherwise: the best feedback controller fesmj has for that loop
+  (docs/clinical_control.md); without a profile (or with ``ideal``) the default stays ``hosm``.
 
 May use: :mod:`fesmj.errors`.
 """
@@ -21,7 +23,7 @@ import dataclasses
 
 from fesmj.errors import InputError
 
-__all__ = ["Profile", "PROFILES", "profile_overrides", "profile_preset"]
+__all__ = ["Profile", "PROFILES", "profile_overrides", "profile_preset", "profile_controller"]
 
 #: Sinclair, Smith & Davis, "The effect of joint angle on the timing of muscle contractions
 #: elicited by neuromuscular electrical stimulation" (seven SCI subjects, isometric knee
@@ -42,6 +44,7 @@ class Profile:
   settings: tuple[tuple[str, str, str], ...] = ()
   note: str = ""
   preset: str | None = None  # the plant preset the profile runs unless --preset says otherwise
+  controller: str | None = None  # the controller fesmj run uses unless --controller says otherwise
 
   def overrides(self) -> dict[str, str]:
     return {key: value for key, value, _ in self.settings}
@@ -69,9 +72,11 @@ PROFILES: dict[str, Profile] = {
             ("hamstrings.electromechanical_delay_s", "0.031",
              "[choice] the quadriceps' value: no FES-evoked hamstrings figure found"),
         ),
-        preset="physio",
+        preset="physio", controller="implicit_smc",
         note="It runs the physiological knee (--preset physio: measured moment arm, fitted "
-             "muscle timing, fatigue, passive moment) unless --preset says otherwise."),
+             "muscle timing, fatigue, passive moment) unless --preset says otherwise, and fesmj "
+             "run uses the implicit_smc controller (the best feedback law for this loop, "
+             "docs/clinical_control.md) unless --controller says otherwise."),
 }
 
 
@@ -81,6 +86,15 @@ def profile_preset(name: str | None) -> str | None:
     return None
   profile_overrides(name)  # an unknown name is an error
   return PROFILES[name].preset
+
+
+def profile_controller(name: str | None, default: str) -> str:
+  """The controller ``fesmj run`` uses under profile ``name`` when none is given: the
+  profile's (:attr:`Profile.controller`), else ``default``."""
+  if name is None:
+    return default
+  profile_overrides(name)  # an unknown name is an error
+  return PROFILES[name].controller or default
 
 
 def profile_overrides(name: str | None) -> dict[str, str]:

@@ -30,9 +30,10 @@ def add_parser(sub) -> None:
   run.add_argument("--reference", default=None, metavar="FILE",
                    help="track the reference in FILE, a CSV with columns time_s,angle_deg "
                         "(knee flexion, deg)")
-  run.add_argument("--controller", default=controllers.DEFAULT_CONTROLLER,
+  run.add_argument("--controller", default=None,
                    help=f"one of {', '.join(controllers.CONTROLLERS)} "
-                        f"(default {controllers.DEFAULT_CONTROLLER})")
+                        f"(default {controllers.DEFAULT_CONTROLLER}; under --profile clinical "
+                        "implicit_smc, the profile's)")
   run.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
   run.add_argument("--preset", default=None,
                    help=f"plant preset: {', '.join(PRESET_NAMES)} (default paper, or the "
@@ -80,7 +81,10 @@ def _run_into(args, overrides) -> int:
       from fesmj.tracking import run_config_tracking
       run = run_config_tracking(_read_config(args), progress=not args.json)
     else:
-      run = run_tracking(args.scenario, controller=args.controller, backend=args.backend,
+      import controllers
+      from fesmj.profiles import profile_controller
+      name = args.controller or profile_controller(args.profile, controllers.DEFAULT_CONTROLLER)
+      run = run_tracking(args.scenario, controller=name, backend=args.backend,
                          preset=args.preset, overrides=overrides, duration_s=args.duration_s,
                          reference_csv=args.reference, timestep_s=args.timestep_s,
                          integrator=args.integrator, progress=not args.json,
@@ -142,10 +146,9 @@ def _read_config(args):
   """The run record of ``--config FILE`` (:meth:`fesmj.config.RunConfig.from_json`)."""
   import json
 
-  import controllers
   from fesmj.config import RunConfig
   given = [name for name, default in _RUN_OPTIONS if getattr(args, name) != default]
-  if args.controller != controllers.DEFAULT_CONTROLLER:
+  if args.controller is not None:
     given.append("controller")
   if given:
     raise InputError("--config", args.config, f"alone: it defines the whole run (also given: "

@@ -1,0 +1,188 @@
+"""Iterative learning control across gait strides, on top of the implicit sliding-mode law.
+
+**Why.** A gait repeats: the error a feedback law leaves in one stride is, to first order, the
+error it will leave in the next (the muscle's lag, the limits of a one-move prediction, the
+pulse grid). Iterative learning control uses that (Arimoto, Kawamura & Miyazaki 1984, J. Robot.
+Syst. 1(2):123-140; the standard for cyclic FES: Freeman et al. 2012, IEEE Control Systems
+Magazine 32(1):18-43). Here in the *serial* architecture of the survey of Bristow, Tharayil &
+Alleyne (2006, IEEE Control Systems Magazine 26(3):96-114, fig. 3): the learned signal adjusts
+the reference that the feedback law (:class:`controllers.discrete_smc.ImplicitSMC`) is asked to
+track, rather than being added to its u, which a model-based law would cancel at its next
+sample (it solves for the whole u). The learning needs no model of its own.
+
+**The law.** With the stride period P and tau = (t - t_0) mod P, the feedback law tracks
+Theta_d(t) + Delta_j(tau) in stride j (and dDelta/dt, so that its preview sees it; not the
+second derivative, which the grid's second difference makes noisy). After stride j, with
+e_j(tau) = Theta_d - Theta (the twin observer's angle, not the noisy measurement) on a grid of
+``bins`` points per stride, set to 0 at the samples where the law's u sat at its bound (there
+the error is the muscle's limit, which learning cannot move, only pile up),
+
+    Delta_(j+1)(tau) = Q[ alpha Delta_j(tau) + gamma e_j(tau + delta) ]
+
+a P-type update (Arimoto et al. 1984) with forgetting factor alpha, learning gain gamma,
+phase lead delta (Bristow et
+al. 2006, section "Design techniques", the lead that keeps learning stable across a plant's
+lag) and Q a zero-phase circular moving average of width ``filter_s`` (the robustness filter of
+the same survey: it stops learning above its band, where the model and the plant part). Before
+t_0 (the end of the gait reference's blend, ``GaitReference.gait_start_s``) Delta is 0 and
+nothing is learnt.
+
+**Tuning.** gamma, delta and the filter width by the grid of ``scripts/clinical_control.py``
+on ``gait --profile clinical``: the smallest RMS error over the evaluated strides.
+
+Not compiled: it runs the Python loop.
+
+May use: :mod:`controllers.base`, :mod:`controllers.discrete_smc`, :mod:`fesmj.errors`,
+:mod:`fesmj.records`, numpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
+from fesmj.errors import InputError
+from fesmj.records import documented, quantity, validate_fields
+
+__all__ = ["ILCParams", "StrideLearning", "ILCImplicitSMC"]
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class ILCParams(ImplicitSMCParams):
+  """The implicit law's gains (:class:`ImplicitSMCParams`) and the learning's."""
+
+  learning_gain: float = quantity(
+      0.3, "-", lo=0.0, hi=2.0,
+      source="[choice] gamma of the P-type update; scripts/clinical_control.py's grid")
+  learning_lead_s: float = quantity(
+      0.1, "s", lo=0.0, hi=1.0,
+      source="[choice] delta, the phase lead of the update: about the closed loop's lag "
+             "(scripts/clinical_control.py's grid)")
+  filter_s: float = quantity(
+      0.15, "s", lo=0.0, hi=1.0,
+      source="[choice] width of the Q filter's moving average (its first zero at 6.7 Hz): it "
+             "keeps the gait's main harmonics (Winter: 0-6 Hz) and stops the pulse rate's 30 Hz; "
+             "scripts/clinical_control.py's grid")
+  forgetting: float = quantity(
+      0.9, "-", lo=0.0, hi=1.0,
+      source="[choice] alpha of Delta_(j+1) = Q[alpha Delta_j + gamma e_j]: below 1 the "
+             "learning forgets what it cannot reach (the muscle's limits) instead of piling it "
+             "up; scripts/clinical_control.py's grid")
+  bins: int = quantity(200, "-", lo=8, hi=100000,
+                       source="[choice] grid points per stride (5.5 ms at natural cadence)")
+  stride_period_s: float = quantity(
+      0.0, "s", lo=0.0,
+      source="[choice] P; 0 takes the reference's stride (GaitReference.stride_s)")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+class StrideLearning:
+  """Delta on a stride's grid and its P-type update (module docstring)."""
+
+  def __init__(self, period_s: float, start_s: float, params: ILCParams):
+    self.period_s, self.start_s, self.params = float(period_s), float(start_s), params
+    self.grid = np.arange(params.bins) * (self.period_s / params.bins)
+    self.reset()
+
+  def reset(self) -> None:
+    n = self.params.bins
+    self.delta = np.zeros(n)
+    self.stride = 0
+    self.samples: list[tuple[float, float]] = []  # (tau s, e rad) of the current stride
+
+  def _stride_of(self, time_s: float) -> tuple[int, float]:
+    k = math.floor((time_s - self.start_s) / self.period_s)
+    return k, time_s - self.start_s - k * self.period_s
+
+  def offset(self, time_s: float) -> tuple[float, float]:
+    """(Delta, dDelta/dt) at ``time_s`` (rad, rad/s): linear interpolation on the circular
+    grid and its slope there."""
+    if time_s < self.start_s:
+      return 0.0, 0.0
+    step = self.period_s / self.params.bins
+    _, tau = self._stride_of(time_s)
+    i = tau / step
+    j = int(math.floor(i)) % self.params.bins
+    f = i - math.floor(i)
+    d = self.delta
+    n = self.params.bins
+
+    def at(k):
+      return d[k % n]
+
+    value = (1.0 - f) * at(j) + f * at(j + 1)
+    rate = (at(j + 1) - at(j)) / step
+    return float(value), float(rate)
+
+  def record(self, time_s: float, error_rad: float) -> None:
+    """Adds one sample's error; at a new stride, updates Delta from the last one's."""
+    if time_s < self.start_s:
+      return
+    k, tau = self._stride_of(time_s)
+    if k > self.stride:
+      self._update()
+      self.stride = k
+    self.samples.append((tau, error_rad))
+
+  def _update(self) -> None:
+    p = self.params
+    if len(self.samples) >= 2:
+      tau, e = np.array(self.samples).T
+      order = np.argsort(tau)
+      # e_j(tau + delta) on the grid, periodic.
+      shifted = (self.grid + p.learning_lead_s) % self.period_s
+      e_grid = np.interp(shifted, tau[order], e[order], period=self.period_s)
+      self.delta = self._filtered(p.forgetting * self.delta + p.learning_gain * e_grid)
+    self.samples = []
+
+  def _filtered(self, values: np.ndarray) -> np.ndarray:
+    """Q: a centred circular moving average of ``filter_s`` (zero phase)."""
+    n = self.params.bins
+    half = int(round(self.params.filter_s / (self.period_s / n) / 2.0))
+    if half <= 0:
+      return values
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
+    padded = np.concatenate([values[-half:], values, values[:half]])
+    return np.convolve(padded, kernel, mode="valid")
+
+
+class ILCImplicitSMC(ImplicitSMC):
+  """:class:`ImplicitSMC` tracking the reference adjusted by stride learning."""
+
+  name = "ilc"
+  params_type = ILCParams
+
+  def __init__(self, params, allocation, period_s, feedforward=None, *, plant, stim,
+               reference=None):
+    period = params.stride_period_s or getattr(reference, "stride_s", 0.0)
+    if not period:
+      raise InputError("ctrl.stride_period_s", params.stride_period_s,
+                       "> 0 s, or a cyclic reference (the gait scenario) whose stride it takes")
+    self.learning = StrideLearning(period, getattr(reference, "gait_start_s", 0.0), params)
+    super().__init__(params, allocation, period_s, feedforward, plant=plant, stim=stim,
+                     reference=reference)
+
+  def _reset(self) -> None:
+    super()._reset()
+    self.learning.reset()
+
+  def _reference(self, time_s, ref_angle_rad, ref_velocity_rad_s):
+    angle, rate, accel = super()._reference(time_s, ref_angle_rad, ref_velocity_rad_s)
+    d, dd = self.learning.offset(time_s)
+    return angle + d, rate + dd, accel
+
+  def _control(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    result = super()._control(time_s, angle_rad, velocity_rad_s, ref_angle_rad,
+                              ref_velocity_rad_s)
+    # The twin observer's angle at this sample (observe() ran in the law): the error learnt.
+    estimate = self.predictor.angles[-1][1]
+    saturated = abs(result[1]) >= self.params.max_control
+    # Where the law is at its bound the error is the muscle's limit: nothing to learn there.
+    self.learning.record(time_s, 0.0 if saturated else ref_angle_rad - estimate)
+    return result
