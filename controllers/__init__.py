@@ -69,7 +69,9 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
     period_s: sampling period (s) when not overridden; default :data:`DEFAULT_PERIOD_S`.
     allocation: the co-contraction record the overrides apply to (default: its defaults;
       a scenario such as ``onoff`` passes xi = 0).
-    reference, plant: the reference and plant parameters an inverse-model feedforward needs.
+    reference, plant: the reference and plant parameters an inverse-model feedforward needs;
+      a predictive law (``implicit_smc``, ``ilc``) predicts on the twin of ``plant`` (default
+      the paper's) and previews ``reference``.
   """
   cls = _controller_class(name)
   groups = {"law": cls.params_type, "alloc": CoContractionParams, "ff": FeedforwardParams}
@@ -106,8 +108,8 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
     if feedforward is not None:
       raise InputError("ctrl.feedforward", ff_params.feedforward.value,
                        f"none with {name}: its predictor already previews the reference")
-    return cls(params, CoContraction(alloc, stim), period, plant=plant, stim=stim,
-               reference=reference)
+    return cls(params, CoContraction(alloc, stim), period,
+               plant=PlantParams() if plant is None else plant, stim=stim, reference=reference)
   return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)
 
 

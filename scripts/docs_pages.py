@@ -41,7 +41,7 @@ SCRIPTS = ROOT / "scripts"
 #: The pages that may hold generated blocks.
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
-         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md")
+         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md", "docs/clinical_control.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -58,6 +58,7 @@ DATA_FILES = {
     "scripts/fatigue_study.py": "docs/data/fatigue_study.json",
     "scripts/env_docs.py": "docs/data/envs.json",
     "scripts/ppo_knee.py": "docs/data/ppo_knee.json",
+    "scripts/clinical_control.py": "docs/data/clinical_control.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"
@@ -355,6 +356,26 @@ def _loop_onoff_table(data):
 @renderer("scripts/loop_study.py", "gait_table")
 def _loop_gait_table(data):
   return _script("loop_study").scenario_table(data["results"], "gait")
+
+
+@renderer("scripts/clinical_control.py", "findings")
+def _clinical_findings(data):
+  return _script("clinical_control").findings(data["results"])
+
+
+@renderer("scripts/clinical_control.py", "steps_table")
+def _clinical_steps_table(data):
+  return _script("clinical_control").table(data["results"], "steps")
+
+
+@renderer("scripts/clinical_control.py", "gait_table")
+def _clinical_gait_table(data):
+  return _script("clinical_control").table(data["results"], "gait")
+
+
+@renderer("scripts/clinical_control.py", "machine", table=False)
+def _clinical_machine(data):
+  return _machine(data)
 
 
 @renderer("scripts/loop_study.py", "machine", table=False)

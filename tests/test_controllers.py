@@ -180,7 +180,8 @@ def test_pid_closed_form_and_anti_windup():
 
 def test_reset_restarts_every_controller():
   for name in controllers.CONTROLLERS:
-    ctrl = controllers.make_controller(name, stim=STIM)
+    stride = {"stride_period_s": 1.0} if name == "ilc" else {}  # ilc learns over a stride
+    ctrl = controllers.make_controller(name, stride, stim=STIM)
     inputs = [(k * 1e-4, 1.5 - 1e-3 * k, 0.1, 1.6, 0.0) for k in range(50)]
     first = [ctrl(*x) for x in inputs]
     ctrl.reset()

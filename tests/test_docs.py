@@ -216,6 +216,16 @@ NOT_RESULTS = {
         "on this 2-core machine",                      # the machine
         "MuJoCo's 4.0 and 4.1 series",                 # versions
     ],
+    "docs/clinical_control.md": [
+        "at 30 Hz with its 20 ms command latency",     # the clinical profile (inputs)
+        "the 31 ms electromechanical delay",
+        "The 130° target",                             # the steps' reference (the task)
+        "the gait's 1.5× bar",                         # issue 13's bar
+        "(1e-4 s RK4)",                                # the physics step
+        "(in the ideal loop they sample every 2 ms)",  # the script's choice (an input)
+        "every step settled within 1.5 s and every hold's RMS error at most 1°",  # the bar
+        "among a pulse period, 50 ms and 100 ms",      # the horizon's grid (inputs)
+    ],
     "docs/fatigue.md": [
         "the physio knee answers 31 ms late",          # the physio preset's EMD (a parameter)
         "on its 4 cm moment arm",                      # its moment arm (a parameter)

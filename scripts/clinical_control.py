@@ -1,0 +1,297 @@
+"""The controllers for the pulse-rate loop against fesmj's earlier ones (docs/clinical_control.md).
+
+    nice python scripts/clinical_control.py [--data FILE] [--figure FILE] [--quick]
+
+Every controller runs ``steps`` and ``gait`` on the MuJoCo knee (1e-4 s RK4) in three loops:
+
+- ``ideal``: the paper's loop on the paper's knee (no profile);
+- ``clinical, paper knee``: ``--profile clinical --preset paper``, the clinical loop's effects
+  alone (RehaStim 2 at 30 Hz, 20 ms latency, its grid and pulse train, the goniometer, 31 ms
+  EMD), as docs/loop.md's ``clinical profile`` row;
+- ``clinical``: ``--profile clinical`` as it stands, on the physio knee (``--preset physio``).
+
+Controllers: ``hosm`` (the paper's law as printed), ``super_twisting``, ``smc``, ``pid``,
+``implicit_smc`` (:mod:`controllers.discrete_smc`) and, on ``gait`` only (it learns across
+strides), ``ilc`` (:mod:`controllers.ilc`). In the ideal loop the earlier four keep their
+defaults; in both clinical loops they take the gains docs/loop.md's search chose for the
+clinical profile (docs/data/loop_study.json), their best there. ``implicit_smc`` and ``ilc``
+keep their defaults everywhere, except that in the ideal loop they sample every 2 ms
+(``ctrl.period_s=0.002``, a choice: at the paper's 1e-4 s the predictor's rollouts would cost
+20x more for a loop they are not made for).
+
+Each run's metrics: RMS error (gait: from the end of the first stride), the worst settle time
+and the number of steps that never settle, the worst hold RMS error, whether the step bar is
+met, the peak current (the larger muscle's), the delivered charge of both muscles, and, where
+``fesmj optimal`` exists (issue 13, item 2, built in parallel), the ratio of the RMS error to
+the optimum replayed on the exact model (``fesmj optimal SCENARIO [--profile clinical]
+--json``, its ``rms_error_deg``). The open-loop limit of the physio hamstrings (fully recruited
+from rest at 90 deg on the twin) is also recorded: the steps' 130 deg target lies beyond it.
+
+Writes FILE (default docs/data/clinical_control.json) and the figure (default
+docs/figures/clinical_control.png); ``python scripts/docs_pages.py --write`` renders the page.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _docs_data
+from _docs_data import DATA, ROOT, machine, write_data
+
+OLD = ("hosm", "super_twisting", "smc", "pid")
+NEW = ("implicit_smc", "ilc")
+SCENARIOS = ("steps", "gait")
+#: (name, label, profile, preset)
+LOOPS = (("ideal", "ideal (paper knee)", None, None),
+         ("clinical_paper", "clinical loop, paper knee", "clinical", "paper"),
+         ("clinical", "clinical (physio knee)", "clinical", None))
+IDEAL_PERIOD_S = "0.002"  # [choice] the predictive laws' sample period in the ideal loop
+
+
+def controllers_for(scenario: str) -> tuple[str, ...]:
+  return OLD + (NEW if scenario == "gait" else NEW[:1])
+
+
+def loop_gains() -> dict:
+  """The earlier controllers' gains for the clinical loops: docs/loop.md's clinical choice."""
+  data = json.loads((DATA / "loop_study.json").read_text())
+  return data["results"]["gains"]["clinical"]
+
+
+def overrides_for(loop: str, controller: str, gains: dict) -> dict:
+  if controller in NEW:
+    return {"ctrl.period_s": IDEAL_PERIOD_S} if loop == "ideal" else {}
+  if loop == "ideal":
+    return {}
+  return {f"ctrl.{k}": str(v) for k, v in gains[controller].items()}
+
+
+def summarise(metrics: dict) -> dict:
+  from fesmj.metrics import BAR_HOLD_RMS_DEG, BAR_SETTLE_S
+  settle, holds = metrics["settle_time_s"], metrics["hold_rms_error_deg"]
+  settled = [t for t in settle if t is not None]
+  row = dict(rms_error_deg=metrics["rms_error_deg"],
+             max_abs_error_deg=metrics["max_abs_error_deg"],
+             peak_current_ma=max(metrics["max_current_ma"].values()),
+             charge_mc=sum(metrics["charge_mc"].values()),
+             clipped_commands=metrics["clipped_commands"], wall_s=metrics["wall_s"])
+  if settle:
+    row.update(worst_settle_s=max(settled) if settled else None,
+               never_settled=len(settle) - len(settled), steps=len(settle),
+               worst_hold_rms_deg=max(holds), settle_time_s=settle, hold_rms_error_deg=holds,
+               meets_step_bar=(len(settled) == len(settle) and max(settled) <= BAR_SETTLE_S
+                               and max(holds) <= BAR_HOLD_RMS_DEG))
+  return row
+
+
+def optimal_rms(scenario: str, profile: str | None, preset: str | None) -> float | None:
+  """``fesmj optimal``'s replayed RMS error, or None where the verb does not exist here."""
+  if importlib.util.find_spec("fesmj.optimal") is None:
+    return None
+  cmd = [sys.executable, "-m", "fesmj", "optimal", scenario, "--json"]
+  cmd += ["--profile", profile] if profile else []
+  cmd += ["--preset", preset] if preset else []
+  done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+  if done.returncode != 0:
+    return None
+  return float(json.loads(done.stdout.strip().splitlines()[-1])["rms_error_deg"])
+
+
+def hamstrings_limit_deg() -> dict:
+  """The physio knee's flexion under fully recruited hamstrings from rest at 90 deg, on the
+  twin of the clinical loop (deg at 0.5, 1, 2 and 3 s): what the 130 deg step can reach."""
+  from controllers.twin_predictor import TwinPredictor
+  from fesmj.config import RunConfig
+  cfg = RunConfig.parse({}, preset=None, controller="pid", scenario="steps", profile="clinical")
+  stim = cfg.stimulation
+  twin = TwinPredictor(cfg.load_plant().params, stim, 1.0 / stim.frequency_hz,
+                       observer_gain=0.0, velocity_gain_per_s=0.0, measurement_age_s=0.0)
+  twin.observe(0.0, math.pi / 2, 0.0)
+  full = stim.max_current_ma
+  return {f"{t:g}": math.degrees(twin.predict(t, held=(0.0, full))[0][4])
+          for t in (0.5, 1.0, 2.0, 3.0)}
+
+
+def run_all(quick: bool) -> tuple[dict, dict]:
+  from fesmj.tracking import run_tracking
+  gains = loop_gains()
+  runs, series = [], {}
+  loops = LOOPS[1:] if quick else LOOPS
+  for loop, label, profile, preset in loops:
+    for scenario in SCENARIOS:
+      for controller in controllers_for(scenario):
+        if quick and controller not in ("pid", "implicit_smc"):
+          continue
+        over = overrides_for(loop, controller, gains)
+        started = time.perf_counter()
+        entry = dict(loop=loop, scenario=scenario, controller=controller, overrides=over)
+        try:
+          run = run_tracking(scenario, controller=controller, profile=profile, preset=preset,
+                             overrides=over, duration_s=2.0 if quick else None)
+        except Exception as err:  # a failing controller is shown failing
+          entry.update(failed=f"{type(err).__name__}: {err}"[:300])
+        else:
+          entry.update(metrics=summarise(run.metrics))
+          if loop == "clinical":
+            step = max(1, int(round(0.01 / run.sim.timestep_s)))
+            series[(scenario, controller)] = dict(
+                t=run.sim.time_s[::step].tolist(), angle=run.sim.angle_deg[::step].tolist(),
+                ref=[math.degrees(v) for v in run.ref_angle_rad[::step]])
+        entry["wall_s"] = time.perf_counter() - started
+        print(f"{loop:15s} {scenario:6s} {controller:15s} "
+              + (entry.get("failed") or f"RMS {entry['metrics']['rms_error_deg']:.2f} deg"),
+              flush=True)
+        runs.append(entry)
+  optimal = {f"{loop}|{scenario}": optimal_rms(scenario, profile, preset)
+             for loop, _, profile, preset in loops for scenario in SCENARIOS}
+  for entry in runs:
+    best = optimal.get(f"{entry['loop']}|{entry['scenario']}")
+    if best and "metrics" in entry:
+      entry["metrics"]["ratio_to_limit"] = entry["metrics"]["rms_error_deg"] / best
+  return dict(loops=[dict(name=n, label=lab, profile=p, preset=s) for n, lab, p, s in loops],
+              runs=runs, optimal_rms_deg=optimal, optimal_available=any(optimal.values()),
+              hamstrings_limit_deg=hamstrings_limit_deg(), gains_clinical=gains,
+              ideal_period_s=float(IDEAL_PERIOD_S), quick=quick), series
+
+
+def _cell_settle(m: dict) -> str:
+  if m["never_settled"]:
+    return f"never ({m['never_settled']}/{m['steps']})"
+  return f"{m['worst_settle_s']:.2f} s"
+
+
+def table(results: dict, scenario: str) -> str:
+  """The comparison table of one scenario: a row per loop and controller."""
+  labels = {loop["name"]: loop["label"] for loop in results["loops"]}
+  steps = scenario == "steps"
+  head = ["loop", "controller", "RMS error"]
+  head += ["worst settle", "worst hold RMS", "step bar"] if steps else []
+  head += ["peak current", "charge", "ratio to the physical limit"]
+  lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+  for entry in results["runs"]:
+    if entry["scenario"] != scenario:
+      continue
+    cells = [labels[entry["loop"]], f"`{entry['controller']}`"]
+    if "failed" in entry:
+      cells += ["failed"] + [""] * (len(head) - 3)
+    else:
+      m = entry["metrics"]
+      cells.append(f"{m['rms_error_deg']:.2f}°")
+      if steps:
+        cells += [_cell_settle(m), f"{m['worst_hold_rms_deg']:.2f}°",
+                  "**✓**" if m["meets_step_bar"] else "✗"]
+      ratio = m.get("ratio_to_limit")
+      cells += [f"{m['peak_current_ma']:.0f} mA", f"{m['charge_mc']:.2f} mC",
+                f"{ratio:.2f}" if ratio else "n/a"]
+    lines.append("| " + " | ".join(cells) + " |")
+  return "\n".join(lines)
+
+
+def best(results: dict, loop: str, scenario: str, key: str = "rms_error_deg") -> dict:
+  """The run with the smallest ``key`` of a loop and scenario."""
+  rows = [e for e in results["runs"] if e["loop"] == loop and e["scenario"] == scenario
+          and "metrics" in e]
+  return min(rows, key=lambda e: e["metrics"][key])
+
+
+def _run(results: dict, loop: str, scenario: str, controller: str) -> dict | None:
+  for e in results["runs"]:
+    if (e["loop"], e["scenario"], e["controller"]) == (loop, scenario, controller):
+      return e.get("metrics")
+  return None
+
+
+def _steps_text(m: dict) -> str:
+  settle = ", ".join("never" if t is None else f"{t:.2f} s" for t in m["settle_time_s"])
+  holds = ", ".join(f"{h:.2f}°" for h in m["hold_rms_error_deg"])
+  return f"settle {settle}; holds {holds}"
+
+
+def findings(results: dict) -> str:
+  """The page's findings, one bullet each, from the results alone."""
+  lines = []
+  loops = {loop["name"] for loop in results["loops"]}
+  for loop in ("clinical_paper", "clinical"):
+    if loop not in loops:
+      continue
+    label = next(x["label"] for x in results["loops"] if x["name"] == loop)
+    m = _run(results, loop, "steps", "implicit_smc")
+    if m:
+      verdict = "meets the step bar" if m["meets_step_bar"] else "misses the step bar"
+      lines.append(f"- `steps`, {label}: `implicit_smc` {verdict} ({_steps_text(m)})")
+    old = [e for e in results["runs"] if e["loop"] == loop and e["scenario"] == "steps"
+           and e["controller"] in OLD and "metrics" in e]
+    met = [e["controller"] for e in old if e["metrics"]["meets_step_bar"]]
+    lines.append(f"- `steps`, {label}: earlier controllers meeting the bar: "
+                 f"{', '.join(met) if met else 'none'}")
+    g_old = best(dict(results, runs=[e for e in results["runs"] if e["controller"] in OLD]),
+                 loop, "gait")
+    parts = [f"`{c}` {_run(results, loop, 'gait', c)['rms_error_deg']:.2f}°"
+             for c in NEW if _run(results, loop, "gait", c)]
+    lines.append(f"- `gait`, {label}: {', '.join(parts)} RMS; the best earlier controller "
+                 f"`{g_old['controller']}` {g_old['metrics']['rms_error_deg']:.2f}°")
+  limit = results["hamstrings_limit_deg"]
+  lines.append(f"- physio hamstrings fully recruited from rest at 90°: {limit['1']:.1f}° after "
+               f"1 s, {limit['3']:.1f}° after 3 s (the twin of the clinical loop)")
+  if "ideal" in loops:
+    m = _run(results, "ideal", "steps", "implicit_smc")
+    g = _run(results, "ideal", "gait", "implicit_smc")
+    lines.append(f"- ideal loop: `implicit_smc` "
+                 f"{'meets' if m['meets_step_bar'] else 'misses'} the step bar "
+                 f"({_steps_text(m)}); gait {g['rms_error_deg']:.2f}° RMS")
+  if not results["optimal_available"]:
+    lines.append("- ratio to the physical limit: not measured (no `fesmj optimal` in this "
+                 "build)")
+  return "\n".join(lines)
+
+
+def figure(series: dict, path: Path) -> None:
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  fig, axes = plt.subplots(2, 1, figsize=(9, 6.5))
+  for ax, scenario in zip(axes, SCENARIOS):
+    shown = [c for c in ("hosm", "pid", "implicit_smc", "ilc") if (scenario, c) in series]
+    if not shown:
+      continue
+    ref = series[(scenario, shown[0])]
+    ax.plot(ref["t"], ref["ref"], "k--", lw=1.2, label="reference")
+    for c in shown:
+      s = series[(scenario, c)]
+      ax.plot(s["t"], s["angle"], lw=1.0, label=c)
+    ax.set_title(f"{scenario} --profile clinical (physio knee, MuJoCo)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("knee flexion (deg)")
+    ax.legend(loc="upper right", fontsize=8, ncol=5)
+  fig.tight_layout()
+  path.parent.mkdir(parents=True, exist_ok=True)
+  fig.savefig(path, dpi=90)
+
+
+def main(argv: list[str] | None = None) -> int:
+  parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+  parser.add_argument("--data", default=str(DATA / "clinical_control.json"))
+  parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "clinical_control.png"))
+  parser.add_argument("--quick", action="store_true", help="two controllers, 2 s runs")
+  args = parser.parse_args(argv)
+  started, t0 = machine(), time.perf_counter()
+  results, series = run_all(args.quick)
+  results["wall_s"] = time.perf_counter() - t0
+  if not args.quick:
+    figure(series, Path(args.figure))
+  for scenario in SCENARIOS:
+    print(table(results, scenario))
+  print(findings(results))
+  write_data(args.data, results, started=started)
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())
