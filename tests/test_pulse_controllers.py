@@ -203,3 +203,23 @@ def test_clinical_gait_is_tracked_within_a_few_degrees():
   for name in ("implicit_smc", "ilc"):
     m = run_tracking("gait", controller=name, profile="clinical").metrics
     assert m["rms_error_deg"] <= 4.5, name
+
+
+@pytest.mark.slow
+def test_clinical_control_script_reports_the_runs_it_made(tmp_path):
+  # scripts/clinical_control.py --quick: its numbers are run_tracking's on the same loop.
+  import sys
+  from pathlib import Path
+  sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+  import clinical_control
+  data = tmp_path / "clinical.json"
+  assert clinical_control.main(["--quick", "--data", str(data)]) == 0
+  results = json.loads(data.read_text())["results"]
+  entry = next(e for e in results["runs"] if (e["loop"], e["scenario"], e["controller"])
+               == ("clinical", "gait", "implicit_smc"))
+  direct = run_tracking("gait", controller="implicit_smc", profile="clinical", duration_s=2.0)
+  assert entry["metrics"]["rms_error_deg"] == direct.metrics["rms_error_deg"]
+  assert entry["metrics"]["charge_mc"] == pytest.approx(sum(direct.metrics["charge_mc"].values()))
+  assert "ratio_to_limit" not in entry["metrics"] or results["optimal_available"]
+  rows = [e for e in results["runs"] if e["scenario"] == "gait"]
+  assert len(clinical_control.table(results, "gait").splitlines()) == 2 + len(rows)
