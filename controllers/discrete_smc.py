@@ -31,11 +31,14 @@ grows as the knee extends below a reference), so the root is unique where it exi
 direct reading of the paper's law (``hosm`` ``ctrl.form=direct``, u = -V_M sign(sigma)) is this
 law's explicit limit: the same surface, the sign taken at t_k.
 
-**Tuning.** ``scripts/clinical_control.py`` on ``steps --profile clinical`` (MuJoCo, physio
-knee): lambda_1 and rho keep the paper's values; lambda was lowered from the paper's 10/s to
-4/s and the horizon chosen, by the grid that script prints, for the smallest worst-hold RMS
-error with every step settled; the observer gains for a residual decaying over a few samples
-without passing the goniometer's 0.2 deg noise on in full.
+**Tuning.** lambda, lambda_1 and rho keep the paper's values. The horizon was chosen by hand
+on ``steps`` and ``gait --profile clinical`` (analytic twin backend; paper and physio knees):
+0.03, 0.04, 0.05, 0.07 and 0.1 s. Shorter horizons hold the steps as well but follow the gait
+worse (physio gait RMS 2.2 deg at 0.03 s, 1.5 at 0.04, 1.3 at 0.05, 1.6 at 0.07); from 0.05 s
+on, some steps on the paper knee stop settling (a slow oscillation about the target); 0.04 s
+settles every step the knee can reach on both knees. The observer gains change the physio
+gait by less than 0.2 deg RMS between 0.15 and 0.6 (angle) and 0 and 10/s (velocity); the
+middle values were kept.
 
 Not compiled for fesmj's compiled loop: it runs the Python loop (its predictor is compiled).
 
@@ -73,10 +76,11 @@ class ImplicitSMCParams:
       1.0, "-", lo=0.0, lo_open=True, hi=1.0,
       source="[paper] V_M of the direct reading, the bound of |u| (1: I_max)")
   horizon_s: float = quantity(
-      0.03, "s", lo=0.0, lo_open=True, hi=2.0,
-      source="[choice] how long after the command reaches the muscle sigma is evaluated: one "
-             "30 Hz pulse period; the best of 0.03, 0.05, 0.1 s on the clinical steps (paper "
-             "and physio knee, scripts/clinical_control.py)")
+      0.04, "s", lo=0.0, lo_open=True, hi=2.0,
+      source="[choice] how long after the command reaches the muscle sigma is evaluated, a "
+             "little over one 30 Hz pulse period: of 0.03-0.1 s on the clinical steps and gait "
+             "(paper and physio knee; module docstring), the one that settles every reachable "
+             "step and follows the gait best")
   bisection_steps: int = quantity(
       10, "-", lo=1, hi=40,
       source="[choice] bisection steps of the root: 2^-10 of the control range is 0.16 mA at "
@@ -149,7 +153,7 @@ class ImplicitSMC(Controller):
     """(Theta_d, dTheta_d, d2Theta_d) at ``time_s``: the reference's, or the last sample's
     held (no preview) without one."""
     if self.reference is None:
-      return ref_angle_rad, 0.0, 0.0
+      return ref_angle_rad, ref_velocity_rad_s, 0.0
     h = 1e-3
     angle, rate = self.reference(time_s)
     accel = (self.reference(time_s + h)[1] - self.reference(time_s - h)[1]) / (2.0 * h)

@@ -27,8 +27,12 @@ the same survey: it stops learning above its band, where the model and the plant
 t_0 (the end of the gait reference's blend, ``GaitReference.gait_start_s``) Delta is 0 and
 nothing is learnt.
 
-**Tuning.** gamma, delta and the filter width by the grid of ``scripts/clinical_control.py``
-on ``gait --profile clinical``: the smallest RMS error over the evaluated strides.
+**Tuning.** By hand on ``gait --profile clinical`` (physio knee, analytic twin backend, the
+law's default gains), RMS error over the evaluated strides: gamma 0.3 / 0.6 / 0.9 gave 1.08 /
+0.82 / 0.78 deg (the law alone 1.50 deg); 0.6 was kept, short of the largest that still
+helped, for margin. A lead of 0.05 s instead of 0.1 s gave 1.05 deg, no forgetting (alpha =
+1) 0.85 deg. Without the saturation mask and the forgetting, and with the second derivative
+of Delta passed on, learning made later strides worse than the first.
 
 Not compiled: it runs the Python loop.
 
@@ -56,22 +60,22 @@ class ILCParams(ImplicitSMCParams):
   """The implicit law's gains (:class:`ImplicitSMCParams`) and the learning's."""
 
   learning_gain: float = quantity(
-      0.3, "-", lo=0.0, hi=2.0,
-      source="[choice] gamma of the P-type update; scripts/clinical_control.py's grid")
+      0.6, "-", lo=0.0, hi=2.0,
+      source="[choice] gamma of the P-type update (module docstring, tuning)")
   learning_lead_s: float = quantity(
       0.1, "s", lo=0.0, hi=1.0,
       source="[choice] delta, the phase lead of the update: about the closed loop's lag "
-             "(scripts/clinical_control.py's grid)")
+             "(module docstring, tuning)")
   filter_s: float = quantity(
       0.15, "s", lo=0.0, hi=1.0,
       source="[choice] width of the Q filter's moving average (its first zero at 6.7 Hz): it "
-             "keeps the gait's main harmonics (Winter: 0-6 Hz) and stops the pulse rate's 30 Hz; "
-             "scripts/clinical_control.py's grid")
+             "passes the stride's first harmonics (1-3 Hz at natural cadence) nearly whole and "
+             "stops the pulse rate's 30 Hz (module docstring, tuning)")
   forgetting: float = quantity(
       0.9, "-", lo=0.0, hi=1.0,
       source="[choice] alpha of Delta_(j+1) = Q[alpha Delta_j + gamma e_j]: below 1 the "
              "learning forgets what it cannot reach (the muscle's limits) instead of piling it "
-             "up; scripts/clinical_control.py's grid")
+             "up (module docstring, tuning)")
   bins: int = quantity(200, "-", lo=8, hi=100000,
                        source="[choice] grid points per stride (5.5 ms at natural cadence)")
   stride_period_s: float = quantity(
@@ -181,7 +185,7 @@ class ILCImplicitSMC(ImplicitSMC):
     result = super()._control(time_s, angle_rad, velocity_rad_s, ref_angle_rad,
                               ref_velocity_rad_s)
     # The twin observer's angle at this sample (observe() ran in the law): the error learnt.
-    estimate = self.predictor.angles[-1][1]
+    estimate = self.predictor.angle_rad
     saturated = abs(result[1]) >= self.params.max_control
     # Where the law is at its bound the error is the muscle's limit: nothing to learn there.
     self.learning.record(time_s, 0.0 if saturated else ref_angle_rad - estimate)

@@ -110,7 +110,7 @@ class TwinPredictor:
     velocity_gain_per_s: the residual's gain on the velocity (1/s).
     measurement_age_s: how old the measured angle is when the controller reads it (s): the
       sensor's latency plus half its sample period; the residual compares the measurement with
-      the twin's angle that long ago.
+      the twin's angle that long ago (stepped back along the twin's velocity).
   """
 
   def __init__(self, plant: PlantParams, stim: StimulationParams, period_s: float, *,
@@ -146,7 +146,7 @@ class TwinPredictor:
     self.x = None
     self.time_s = 0.0
     self.sent = []  # (time s, I_q mA, I_h mA) of the recent commands, as delivered
-    self.angles = []  # (time s, twin angle rad) of the recent samples
+    self.angle_rad = math.nan  # the twin's angle at the last sample, corrected (rad)
     self.residual = [0.0, 0.0]  # the dither's carried rounding residual per muscle (mA)
 
   def delivered(self, current_ma: float, grid: bool = True) -> float:
@@ -176,15 +176,13 @@ class TwinPredictor:
       self.time_s = time_s
     elif time_s > self.time_s:
       self._advance(time_s)
-    past = self.time_s - self.measurement_age_s
-    seen = self.x[4]
-    for t, a in self.angles:
-      if t <= past + 1e-12:
-        seen = a
+    # The twin's angle when the measurement was taken, measurement_age_s ago (a first-order
+    # step back along the twin's velocity: the age is a fraction of a pulse period).
+    seen = self.x[4] - self.measurement_age_s * self.x[5]
     residual = angle_rad - seen
     self.x[4] += self.observer_gain * residual
     self.x[5] += self.velocity_gain_per_s * residual
-    self.angles = (self.angles + [(self.time_s, float(self.x[4]))])[-self.history - 4:]
+    self.angle_rad = float(self.x[4])
 
   def send(self, time_s: float, current_q_ma: float, current_h_ma: float) -> None:
     """Records the command sent at ``time_s`` (as the device will deliver it)."""

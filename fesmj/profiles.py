@@ -10,9 +10,10 @@ can still be changed (``--profile clinical --set stim.frequency_hz=20``).
   command per pulse, its 20 ms command latency, 2 mA steps), an electrogoniometer with a
   low-pass velocity estimate, and the electromechanical delay of FES-evoked quadriceps, on the
   physiological knee (``--preset physio``, :mod:`fesmj.presets`: fatigue, passive moment)
-  unless ``--preset`` says otherwise. ``fesmj run`` under it uses ``implicit_smc`` unless
-  ``--controller`` says otherwise: the best feedback controller fesmj has for that loop
-  (docs/clinical_control.md); without a profile (or with ``ideal``) the default stays ``hosm``.
+  unless ``--preset`` says otherwise. ``fesmj run`` under it uses ``implicit_smc`` (``ilc``,
+  the same law with stride learning, on the cyclic ``gait``) unless ``--controller`` says
+  otherwise: the best feedback controllers fesmj has for that loop (docs/clinical_control.md);
+  without a profile (or with ``ideal``) the default stays ``hosm``.
 
 May use: :mod:`fesmj.errors`.
 """
@@ -45,6 +46,7 @@ class Profile:
   note: str = ""
   preset: str | None = None  # the plant preset the profile runs unless --preset says otherwise
   controller: str | None = None  # the controller fesmj run uses unless --controller says otherwise
+  scenario_controllers: tuple[tuple[str, str], ...] = ()  # (scenario, controller) exceptions
 
   def overrides(self) -> dict[str, str]:
     return {key: value for key, value, _ in self.settings}
@@ -72,11 +74,11 @@ PROFILES: dict[str, Profile] = {
             ("hamstrings.electromechanical_delay_s", "0.031",
              "[choice] the quadriceps' value: no FES-evoked hamstrings figure found"),
         ),
-        preset="physio", controller="implicit_smc",
+        preset="physio", controller="implicit_smc", scenario_controllers=(("gait", "ilc"),),
         note="It runs the physiological knee (--preset physio: measured moment arm, fitted "
              "muscle timing, fatigue, passive moment) unless --preset says otherwise, and fesmj "
-             "run uses the implicit_smc controller (the best feedback law for this loop, "
-             "docs/clinical_control.md) unless --controller says otherwise."),
+             "run uses the implicit_smc controller (ilc on the gait: the best feedback laws for "
+             "this loop, docs/clinical_control.md) unless --controller says otherwise."),
 }
 
 
@@ -88,13 +90,15 @@ def profile_preset(name: str | None) -> str | None:
   return PROFILES[name].preset
 
 
-def profile_controller(name: str | None, default: str) -> str:
-  """The controller ``fesmj run`` uses under profile ``name`` when none is given: the
+def profile_controller(name: str | None, default: str, scenario: str | None = None) -> str:
+  """The controller ``fesmj run`` uses for ``scenario`` under profile ``name`` when none is
+  given: the profile's for that scenario (:attr:`Profile.scenario_controllers`), else the
   profile's (:attr:`Profile.controller`), else ``default``."""
   if name is None:
     return default
   profile_overrides(name)  # an unknown name is an error
-  return PROFILES[name].controller or default
+  profile = PROFILES[name]
+  return dict(profile.scenario_controllers).get(scenario) or profile.controller or default
 
 
 def profile_overrides(name: str | None) -> dict[str, str]:

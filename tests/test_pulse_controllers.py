@@ -163,13 +163,16 @@ def _run_json(argv, capsys):
   return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
 
-def test_clinical_profile_runs_implicit_smc_by_default_and_nothing_else_changes(capsys):
+def test_clinical_profile_runs_its_controllers_by_default_and_nothing_else_changes(capsys):
   base = ["run", "steps", "--backend", "analytic", "--duration-s", "0.3", "--json"]
   assert _run_json(base + ["--profile", "clinical"], capsys)["controller"] == "implicit_smc"
   assert _run_json(base, capsys)["controller"] == "hosm"
   assert _run_json(base + ["--profile", "ideal"], capsys)["controller"] == "hosm"
   chosen = _run_json(base + ["--profile", "clinical", "--controller", "pid"], capsys)
   assert chosen["controller"] == "pid"
+  gait = ["run", "gait", "--backend", "analytic", "--duration-s", "0.3", "--json"]
+  assert _run_json(gait + ["--profile", "clinical"], capsys)["controller"] == "ilc"
+  assert _run_json(gait, capsys)["controller"] == "hosm"
 
 
 @pytest.mark.slow
@@ -197,12 +200,14 @@ def test_clinical_steps_physio_meets_the_bar_where_the_knee_can():
 
 
 @pytest.mark.slow
-def test_clinical_gait_is_tracked_within_a_few_degrees():
-  # fesmj run gait --profile clinical; every controller fesmj had before missed it by more than
-  # 20 deg RMS (docs/loop.md). Its ratio to the physical limit is on docs/clinical_control.md.
-  for name in ("implicit_smc", "ilc"):
-    m = run_tracking("gait", controller=name, profile="clinical").metrics
-    assert m["rms_error_deg"] <= 4.5, name
+def test_clinical_gait_is_tracked_within_a_degree_or_two_and_learning_helps():
+  # fesmj run gait --profile clinical (its default, ilc) and the law alone; every controller
+  # fesmj had before missed it by more than 20 deg RMS (docs/loop.md). Its ratio to the
+  # physical limit is on docs/clinical_control.md where fesmj optimal exists.
+  law = run_tracking("gait", controller="implicit_smc", profile="clinical").metrics
+  learnt = run_tracking("gait", controller="ilc", profile="clinical").metrics
+  assert law["rms_error_deg"] <= 2.5 and learnt["rms_error_deg"] <= 1.5
+  assert learnt["rms_error_deg"] < 0.8 * law["rms_error_deg"]
 
 
 @pytest.mark.slow

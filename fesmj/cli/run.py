@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
   run.add_argument("--controller", default=None,
                    help=f"one of {', '.join(controllers.CONTROLLERS)} "
                         f"(default {controllers.DEFAULT_CONTROLLER}; under --profile clinical "
-                        "implicit_smc, the profile's)")
+                        "the profile's: implicit_smc, ilc on the gait)")
   run.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
   run.add_argument("--preset", default=None,
                    help=f"plant preset: {', '.join(PRESET_NAMES)} (default paper, or the "
@@ -83,7 +83,8 @@ def _run_into(args, overrides) -> int:
     else:
       import controllers
       from fesmj.profiles import profile_controller
-      name = args.controller or profile_controller(args.profile, controllers.DEFAULT_CONTROLLER)
+      name = args.controller or profile_controller(args.profile, controllers.DEFAULT_CONTROLLER,
+                                                   args.scenario)
       run = run_tracking(args.scenario, controller=name, backend=args.backend,
                          preset=args.preset, overrides=overrides, duration_s=args.duration_s,
                          reference_csv=args.reference, timestep_s=args.timestep_s,
