@@ -224,7 +224,7 @@ NOT_RESULTS = {
         "(1e-4 s RK4)",                                # the physics step
         "(in the ideal loop they sample every 2 ms)",  # the script's choice (an input)
         "every step settled within 1.5 s and every hold's RMS error at most 1°",  # the bar
-        "among a pulse period, 50 ms and 100 ms",      # the horizon's grid (inputs)
+        "from a pulse period to 100 ms",               # the horizons tried (inputs)
     ],
     "docs/fatigue.md": [
         "the physio knee answers 31 ms late",          # the physio preset's EMD (a parameter)
