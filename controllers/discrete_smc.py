@@ -49,7 +49,6 @@ May use: :mod:`controllers.base`, :mod:`controllers.hosm`, :mod:`controllers.twi
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from controllers.base import Controller, ControlSignals, sign, sliding_variable
 from controllers.hosm import convergence_curve
