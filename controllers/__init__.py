@@ -30,7 +30,8 @@ from fesmj.stimulator import StimulationParams
 __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams",
            "PrescribedConvergence", "HOSMParams", "Differentiator", "SuperTwisting",
            "SuperTwistingParams", "FeedforwardMode", "FeedforwardParams",
-           "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "ILCImplicitSMC", "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
+           "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "ILCImplicitSMC",
+           "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows"]
 

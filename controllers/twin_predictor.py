@@ -40,8 +40,9 @@ from fesmj.stimulator.devices import deliverable
 __all__ = ["TwinPredictor", "MODEL_STEP_S"]
 
 #: [choice] the predictor's RK4 step (s): the MJCF's physics step, so that the twin the
-#: controller integrates is the plant's own discretisation (a 10x coarser step changes the
-#: predicted angle by ~1e-3 deg over 0.2 s on the physio knee, but costs little to avoid).
+#: controller integrates is stepped as the plant is (the open-loop predictor then follows the
+#: analytic backend within 0.004 deg over 2 s of the clinical steps,
+#: tests/test_pulse_controllers.py).
 MODEL_STEP_S = 1e-4
 
 
