@@ -11,6 +11,7 @@ difference. ``tests/test_golden.py`` runs the same check per case.
 Usage::
 
   python scripts/golden_digests.py --write [--only CASE ...]
+  python scripts/golden_digests.py --add-versions   # all the same here: these versions hold too
   python scripts/golden_digests.py [--only CASE ...]
 """
 
@@ -122,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--write", action="store_true", help="store the digests (reference run)")
   parser.add_argument("--only", nargs="*", default=None, help="cases to run (default all)")
+  parser.add_argument("--add-versions", action="store_true",
+                      help="after a check of every case that finds all the same, record this "
+                           "interpreter's versions as ones the digests hold for")
   args = parser.parse_args(argv)
   names = args.only or list(CASES)
   stored = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
@@ -138,9 +142,21 @@ def main(argv: list[str] | None = None) -> int:
       print(f"{name}: same")
   if args.write:
     stored["_versions"] = current_versions()
+    stored["_also_verified"] = []
+  elif args.add_versions and not bad and args.only is None:
+    if current_versions() not in verified_versions(stored):
+      stored.setdefault("_also_verified", []).append(current_versions())
+    print(f"digests hold for {current_versions()}")
+  if args.write or args.add_versions:
     GOLDEN.parent.mkdir(parents=True, exist_ok=True)
     GOLDEN.write_text(json.dumps(stored, indent=1, sort_keys=True) + "\n")
   return 1 if bad else 0
+
+
+def verified_versions(stored: dict) -> list[dict[str, str]]:
+  """The version sets the digests were recorded with (``_versions``) or checked to hold for,
+  every case the same (``_also_verified``, by ``--add-versions``)."""
+  return [stored["_versions"]] + list(stored.get("_also_verified", []))
 
 
 if __name__ == "__main__":

@@ -26,9 +26,9 @@ def test_every_case_has_a_recorded_digest():
 
 @pytest.mark.parametrize("case", sorted(golden.CASES))
 def test_outputs_match_recorded_digests(case):
-  versions = STORED["_versions"]
-  if golden.current_versions() != versions:
-    pytest.skip(f"digests were recorded with {versions}, this is {golden.current_versions()}")
+  versions = golden.verified_versions(STORED)
+  if golden.current_versions() not in versions:
+    pytest.skip(f"digests hold for {versions}, this is {golden.current_versions()}")
   if case.startswith("render"):
     from fesmj.errors import GLUnavailable
     from fesmj.render import check_gl
