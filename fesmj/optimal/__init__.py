@@ -1,0 +1,21 @@
+"""The physical limit of a loop by optimal control, and the pieces the NMPC shares with it.
+
+* :mod:`fesmj.optimal.model`: the twin's right-hand side in CasADi, non-smooth parts smoothed.
+* :mod:`fesmj.optimal.schedule`: when each command reaches each muscle (the exact loop's timing).
+* :mod:`fesmj.optimal.problem`: the direct multiple-shooting problem, solved by IPOPT.
+* :mod:`fesmj.optimal.limit`: ``fesmj optimal``: the optimum, replayed open loop on the exact
+  model (MuJoCo and the twin) through the loop of ``fesmj run``.
+
+CasADi is an optional dependency (``pip install fesmj[optimal]``); importing this package
+without it fails with the ImportError of ``casadi``.
+
+May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`,
+:mod:`fesmj.optimal.problem`.
+"""
+
+from fesmj.optimal.model import Smoothing
+from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
+from fesmj.optimal.schedule import LoopTiming, Segment, loop_segments
+
+__all__ = ["Smoothing", "MuscleDrive", "ShootingProblem", "Solution", "LoopTiming", "Segment",
+           "loop_segments"]

@@ -1,0 +1,270 @@
+"""The physical limit of a loop (``fesmj optimal SCENARIO``): the optimal stimulation sequence,
+replayed open loop on the exact model.
+
+:func:`optimal_run` builds the loop of a run configuration (plant, device, delays: exactly what
+``fesmj run`` would run), solves the optimal-control problem of :mod:`fesmj.optimal.problem`
+on it, rounds the continuous optimum to the device's current grid (a device takes 2 mA steps:
+fesmj solves the continuous problem, then rounds to the grid and replays; the rounding is
+part of what the replay measures), and replays the sequence open loop through
+:func:`fesmj.loop.simulate.simulate`, the loop of ``fesmj run``, on MuJoCo and on the twin.
+The figure reported (``rms_error_deg``) is the replay's on the chosen backend; the optimiser's
+own prediction and the replay's deviation from it are reported beside it. The optimiser knows
+the whole reference and the exact model, so its replayed error bounds from below what a
+feedback controller can reach on that loop (up to the optimiser finding a local optimum: IPOPT
+is a local method, and the problem is not convex).
+
+The ideal stimulator has no pulse clock: the optimiser holds each value for ``opt.period_s``
+(default 10 ms, a choice), and the replay samples at that period.
+
+May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.problem`, :mod:`fesmj.optimal.schedule`,
+:mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`,
+:mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`, numpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+import numpy as np
+
+from fesmj.config import RunConfig
+from fesmj.errors import InputError
+from fesmj.layouts import pack_plant
+from fesmj.loop.closed_loop import ClosedLoop
+from fesmj.loop.simulate import KneeState, simulate, steps_for
+from fesmj.metrics import tracking_metrics
+from fesmj.optimal.model import Smoothing
+from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
+from fesmj.optimal.schedule import LoopTiming, loop_segments
+from fesmj.records import apply_overrides, documented, plain, quantity, validate_fields
+from fesmj.sensors import latency_steps
+from fesmj.stimulator import STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand
+from fesmj.stimulator import StimulationMode
+from fesmj.stimulator.devices import deliverable
+from fesmj.tracking import TrackingRun, loop_metrics, prepare_run
+
+__all__ = ["OptimalOptions", "OptimalRun", "optimal_run", "split_options", "loop_problem"]
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class OptimalOptions:
+  """Settings of the optimal-control problem (``--set opt.KEY=VALUE``)."""
+
+  period_s: float = quantity(
+      0.01, "s", lo=0.0, lo_open=True,
+      source="[choice] the ideal stimulator's control period (it has no pulse clock): 10 ms, a "
+             "tenth of the muscle's 70-100 ms time constants; a device's pulse period replaces it")
+  step_s: float = quantity(
+      5e-3, "s", lo=0.0, lo_open=True,
+      source="[choice] the optimiser's longest RK4 substep: 5 ms, 1/20 of the knee's fastest "
+             "period on these plants (about 0.1 s); the replay steps at the plant's 1e-4 s")
+  charge_weight: float = quantity(
+      0.0, "deg^2/mC", lo=0.0,
+      source="[choice] the charge penalty; 0: the pure tracking limit")
+  effort_weight: float = quantity(
+      1e-7, "deg^2/mA^2", lo=0.0,
+      source="[choice] a small quadratic penalty on the currents that makes the optimum unique "
+             "where the error does not depend on a current (1e-7 deg^2/mA^2: under 1e-3 deg^2 "
+             "at 80 mA on both muscles over a run)")
+  max_iterations: float = quantity(
+      400, "-", lo=1.0, source="[choice] IPOPT's iteration limit")
+  guess_fraction: float = quantity(
+      0.3, "-", lo=0.0, hi=1.0,
+      source="[choice] the initial guess: every current at this recruited fraction (from below "
+             "the threshold the recruitment is flat and IPOPT sees no gradient)")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+def split_options(overrides: Mapping[str, Any]) -> tuple[dict[str, Any], OptimalOptions,
+                                                         Smoothing]:
+  """(the run's overrides, the ``opt.*`` options, the ``smooth.*`` widths) of dotted overrides."""
+  run, opt, smooth = {}, {}, {}
+  for key, value in overrides.items():
+    if key.startswith("opt."):
+      opt[key[4:]] = value
+    elif key.startswith("smooth."):
+      smooth[key[7:]] = value
+    else:
+      run[key] = value
+  return (run, apply_overrides(OptimalOptions(), opt, "opt."),
+          apply_overrides(Smoothing(), smooth, "smooth."))
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimalRun:
+  """The optimum and its replay. ``run``: the replay on the chosen backend (a
+  :class:`fesmj.tracking.TrackingRun`, its metrics with the optimiser's figures);
+  ``other``: the replay on the other backend; ``solution``: the IPOPT solve;
+  ``currents_ma`` (n_commands, 2): the replayed sequence (on the device's grid)."""
+
+  run: TrackingRun
+  other: TrackingRun
+  solution: Solution
+  currents_ma: np.ndarray
+  instants_s: np.ndarray
+
+
+class _Playback:
+  """A command source that plays a sequence back, one row per control instant, and ignores
+  the measurement; ``signals`` as a controller's (s NaN, u = (I_q - I_h) / I_max)."""
+
+  @dataclasses.dataclass(frozen=True)
+  class Signals:
+    s: float = math.nan
+    u: float = 0.0
+
+  def __init__(self, currents_ma, instants_s, pulse_width_us, max_current_ma):
+    self.currents, self.instants = np.asarray(currents_ma), np.asarray(instants_s)
+    self.pulse_width_us, self.max_current_ma = pulse_width_us, max_current_ma
+    self.k, self.signals = 0, self.Signals()
+
+  def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    del angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s
+    k = self.k
+    if k >= len(self.currents) or abs(self.instants[k] - time_s) > 1e-9:
+      raise RuntimeError(f"playback out of step at t = {time_s} s (sample {k})")
+    self.k += 1
+    i_q, i_h = (float(v) for v in self.currents[k])
+    self.signals = self.Signals(u=(i_q - i_h) / self.max_current_ma)
+    return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
+                              pulse_width_us=self.pulse_width_us)
+
+
+def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothing):
+  """(prepared run, timing, segments, control instants (steps), problem, ceiling) of a config."""
+  prepared = prepare_run(config)
+  plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
+  h = plant.timestep_s
+  device = stim.profile is not None
+  timing = LoopTiming(
+      timestep_s=h, device=device, on_pulses=prepared.control_steps is None,
+      control_steps=prepared.control_steps or 1, frequency_hz=stim.frequency_hz,
+      latency_steps=latency_steps(stim.command_latency_s, h),
+      emd_steps=(latency_steps(plant.params.quadriceps.electromechanical_delay_s, h),
+                 latency_steps(plant.params.hamstrings.electromechanical_delay_s, h)),
+      pulse_train=stim.mode is StimulationMode.PULSE_TRAIN, pulse_active_s=stim.pulse_active_s)
+  n_steps = steps_for(scen.duration_s, h)
+  segments, instants = loop_segments(timing, n_steps)
+  ceiling = min(stim.max_current_ma, STIM_MAX_CHARGE_PER_PHASE_UC * 1e3 / stim.pulse_width_us)
+  if device:
+    ceiling = min(ceiling, stim.profile.current_max_ma)
+  drive = MuscleDrive(
+      pulse_width_us=stim.pulse_width_us, threshold_uc=stim.threshold_charge_uc,
+      saturation_uc=stim.saturation_charge_uc,
+      smoothstep=stim.recruitment is RecruitmentShape.SMOOTHSTEP,
+      contraction_rate_per_s=stim.contraction_rate_per_s,
+      relaxation_rate_per_s=stim.relaxation_rate_per_s, frequency_hz=stim.frequency_hz)
+  period = np.diff(np.append(instants, n_steps)) * h
+  problem = ShootingProblem(
+      segments, len(instants), timestep_s=h, plant=pack_plant(plant.params), drive=drive,
+      smoothing=smoothing, ceiling_ma=ceiling, evaluation_start_s=scen.evaluation_start_s,
+      step_s=options.step_s, charge_weight=options.charge_weight,
+      effort_weight=options.effort_weight, angle_range_rad=plant.params.range_rad,
+      max_iterations=int(options.max_iterations), period_s=period)
+  return prepared, timing, segments, instants, problem, ceiling
+
+
+def _guess_current(stim, fraction: float, ceiling: float) -> float:
+  charge = stim.threshold_charge_uc + fraction * (stim.saturation_charge_uc
+                                                  - stim.threshold_charge_uc)
+  return min(charge * 1e3 / stim.pulse_width_us, ceiling)
+
+
+def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
+                smoothing: Smoothing = Smoothing(), *, guess_ma: np.ndarray | None = None,
+                command: list[str] | None = None) -> OptimalRun:
+  """Solves the loop's optimal-control problem and replays the optimum (module docstring).
+
+  ``config`` is a ``fesmj run`` configuration (its controller is not used); on the ideal
+  stimulator without ``ctrl.period_s`` the control period is ``options.period_s``.
+  ``guess_ma`` (n_commands, 2): the initial guess (default :attr:`OptimalOptions.
+  guess_fraction`). Raises InputError (bad input), SimulationError (a replay diverged)."""
+  if config.stimulation.profile is None and "period_s" not in dict(config.controller.overrides):
+    config = dataclasses.replace(config, controller=dataclasses.replace(
+        config.controller, overrides=(*config.controller.overrides,
+                                      ("period_s", repr(options.period_s)))))
+  prepared, timing, segments, instants, problem, ceiling = loop_problem(config, options,
+                                                                        smoothing)
+  plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
+  h = plant.timestep_s
+  x0 = KneeState().as_vector()
+  ref = np.array([np.degrees(scen.reference(float(t))[0]) for t in problem.node_time_s])
+  if guess_ma is None:
+    guess_ma = np.full((len(instants), 2), _guess_current(stim, options.guess_fraction, ceiling))
+  elif np.shape(guess_ma) != (len(instants), 2):
+    raise InputError("guess_ma", np.shape(guess_ma), f"shape ({len(instants)}, 2)")
+  solution = problem.solve(x0, ref, guess_ma)
+  step = stim.profile.current_step_ma if stim.profile is not None else 0.0
+  currents = np.array([[deliverable(float(v), ceiling, step)[0] for v in row]
+                       for row in solution.currents_ma])
+  instants_s = instants * h
+  runs = {}
+  for backend in ("mujoco", "analytic"):
+    runs[backend] = _replay(config, prepared, currents, instants_s, backend)
+  main = config.solver.backend if config.solver.backend in runs else "mujoco"
+  twin = runs["analytic"]
+  replay_theta = np.interp(solution.node_time_s, twin.sim.time_s, twin.sim.angle_rad)
+  deviation = float(np.degrees(np.max(np.abs(replay_theta - solution.node_angle_rad))))
+  other = runs["analytic" if main == "mujoco" else "mujoco"]
+  extra = dict(
+      controller="optimal", optimal=dict(
+          predicted_rms_error_deg=solution.tracking_rms_deg, objective=solution.objective,
+          kkt_stationarity=solution.stationarity,
+          kkt_constraint_violation=solution.constraint_violation,
+          ipopt_dual_infeasibility=solution.ipopt_dual_infeasibility,
+          ipopt_iterations=solution.iterations, ipopt_status=solution.status,
+          converged=solution.success, solve_s=solution.solve_s,
+          replay_deviation_max_deg=deviation, commands=int(len(instants)),
+          segments=len(segments), current_grid_ma=step, ceiling_ma=ceiling,
+          options=plain(options), smoothing=plain(smoothing)),
+      rms_error_other_backend_deg=other.metrics["rms_error_deg"],
+      other_backend=other.metrics["backend"])
+  run = runs[main]
+  metrics = {**run.metrics, **extra}
+  saved = dict(run.config, controller="optimal",
+               command=command or ["fesmj", "optimal", scen.name],
+               sequence=dict(time_s=instants_s.tolist(), current_q_ma=currents[:, 0].tolist(),
+                             current_h_ma=currents[:, 1].tolist()))
+  run = dataclasses.replace(run, controller="optimal", metrics=metrics, config=saved)
+  return OptimalRun(run=run, other=other, solution=solution, currents_ma=currents,
+                    instants_s=instants_s)
+
+
+def _replay(config: RunConfig, prepared, currents, instants_s, backend: str) -> TrackingRun:
+  """The sequence played open loop through :func:`fesmj.loop.simulate.simulate` (the loop of
+  ``fesmj run``), with the run's record built as :func:`fesmj.tracking.run_config_tracking`
+  builds it."""
+  plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
+  playback = _Playback(currents, instants_s, stim.pulse_width_us, stim.max_current_ma)
+  loop = ClosedLoop(playback, scen.reference)
+  sim = simulate(plant, stim, loop, duration_s=scen.duration_s, backend=backend,
+                 initial=KneeState(), control_period_steps=prepared.control_steps,
+                 record_every=config.solver.record_every, acceleration=config.solver.acceleration,
+                 sensor=config.sensor, seed=config.seed)
+  t = sim.time_s
+  ref = np.array([scen.reference(float(x)) for x in t], dtype=float).reshape(-1, 2)
+  sig = loop.signals_at(t)
+  metrics = tracking_metrics(t, sim.angle_deg, np.degrees(ref[:, 0]), sim.current_ma,
+                             sim.pulse_width_us, step_times_s=scen.step_times_s(),
+                             frequency_hz=stim.frequency_hz,
+                             evaluation_start_s=scen.evaluation_start_s)
+  metrics = dict(scenario=scen.name, controller="optimal", backend=sim.backend,
+                 preset=config.preset, duration_s=float(t[-1]), **metrics,
+                 mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
+                 **loop_metrics(config, sim))
+  from fesmj.outputs.files import versions
+  saved = dict(scenario=scen.name, description=scen.description, duration_s=scen.duration_s,
+               controller="optimal", control_period_s=float(np.min(np.diff(instants_s)))
+               if len(instants_s) > 1 else scen.duration_s, backend=sim.backend,
+               preset=config.preset, timestep_s=sim.timestep_s, integrator=sim.integrator,
+               plant=plain(plant.params), stimulation=plain(stim), sensor=plain(config.sensor),
+               seed=config.seed, run=config.to_json(), versions=versions())
+  return TrackingRun(scenario=scen, controller="optimal", backend=sim.backend,
+                     preset=config.preset, sim=sim, ref_angle_rad=ref[:, 0].copy(),
+                     ref_velocity_rad_s=ref[:, 1].copy(), sliding=sig["s"], control=sig["u"],
+                     metrics=metrics, config=saved)

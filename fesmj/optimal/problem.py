@@ -1,0 +1,266 @@
+"""The optimal-control problem: direct multiple shooting on the twin's equations, solved by IPOPT.
+
+Decision: one pair of currents (I_q, I_h) per control instant (per pulse of a device), within
+[0, I_ceiling] (the least of ``stim.max_current_ma``, the device's maximum and the charge bound
+65 uC / PW). The dynamics are the smoothed twin (:mod:`fesmj.optimal.model`) over the loop's
+segments (:mod:`fesmj.optimal.schedule`), each integrated by classical RK4 in substeps of at
+most ``step_s``; the states at every segment's start are decision variables too (multiple
+shooting: Bock & Plitt 1984, IFAC Proc. 17(2):1603), tied by continuity constraints. Objective:
+
+  J = sum_nodes w_n (Theta_n - Theta_d(t_n))^2 / sum w_n   [deg^2, nodes from the evaluation start]
+      + charge_weight * charge (mC) + effort_weight * sum I^2 (mA^2)
+
+with w_n the substep length: the mean square tracking error, the square of the RMS error fesmj
+reports. Commands whose effect starts after the horizon stay 0. :class:`ShootingProblem` is also
+the NMPC's (:mod:`controllers.nmpc`): its first ``n_fixed`` commands are parameters (already
+sent), the rest decisions, and it can be solved again from a warm start.
+
+IPOPT: Waechter & Biegler 2006, Math. Program. 106:25; CasADi: Andersson et al. 2019, Math.
+Program. Comput. 11:1.
+
+May use: :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`, casadi, numpy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from fesmj.layouts import H_MAX_FORCE, H_MAX_STIFFNESS, Q_MAX_FORCE, Q_MAX_STIFFNESS
+from fesmj.optimal.model import Smoothing, chemical_on, rk4_segment, smooth_recruitment
+from fesmj.optimal.schedule import Segment
+
+__all__ = ["MuscleDrive", "ShootingProblem", "Solution"]
+
+_DEG = 180.0 / math.pi
+
+
+@dataclasses.dataclass(frozen=True)
+class MuscleDrive:
+  """What turns a current into the muscle inputs (the stimulator's recruitment and rates)."""
+
+  pulse_width_us: float
+  threshold_uc: float
+  saturation_uc: float
+  smoothstep: bool
+  contraction_rate_per_s: float
+  relaxation_rate_per_s: float
+  frequency_hz: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Solution:
+  """One IPOPT solve. Arrays: ``currents_ma`` (n_commands, 2) the decided currents (the fixed
+  ones included), ``states`` (n_segments + 1, 8) the shooting nodes, ``node_time_s`` and
+  ``node_angle_rad`` (n_nodes,) the predicted knee angle at every RK4 substep's end.
+
+  ``objective`` is J (deg^2 plus the penalties), ``tracking_rms_deg`` the predicted RMS error;
+  ``stationarity`` the infinity norm of the Lagrangian's gradient (grad f + J_g' lam_g + lam_x),
+  ``constraint_violation`` max |g|, both in the problem's scaled variables (each state over its
+  natural size, each current over the ceiling; IPOPT's own scaling aside): the KKT residual;
+  ``ipopt_dual_infeasibility`` IPOPT's own (scaled) figure; ``solve_s`` wall time (s)."""
+
+  currents_ma: np.ndarray
+  states: np.ndarray
+  node_time_s: np.ndarray
+  node_angle_rad: np.ndarray
+  objective: float
+  tracking_rms_deg: float
+  stationarity: float
+  constraint_violation: float
+  ipopt_dual_infeasibility: float
+  iterations: int
+  success: bool
+  status: str
+  solve_s: float
+
+
+class ShootingProblem:
+  """The NLP of the module docstring on given segments.
+
+  Args:
+    segments: the loop's segments (start, steps, command per muscle).
+    n_commands: control instants; ``n_fixed`` of them (the first) are parameters.
+    timestep_s: the physics step (segments count steps of it).
+    plant: the packed plant parameters; ``drive``: :class:`MuscleDrive`.
+    ceiling_ma: the highest deliverable current (mA).
+    evaluation_start_s: nodes before this time carry no tracking weight (s, from the first
+      segment's start).
+    step_s: the longest RK4 substep (s).
+    charge_weight (deg^2/mC), effort_weight (deg^2/mA^2): penalties.
+    angle_range_rad: bounds on Theta at the shooting nodes (the joint range).
+    max_iterations: IPOPT's limit.
+  """
+
+  def __init__(self, segments: list[Segment], n_commands: int, *, n_fixed: int = 0,
+               timestep_s: float, plant, drive: MuscleDrive, smoothing: Smoothing,
+               ceiling_ma: float, evaluation_start_s: float = 0.0, step_s: float = 5e-3,
+               charge_weight: float = 0.0, effort_weight: float = 0.0,
+               angle_range_rad: tuple[float, float] = (0.0, math.pi),
+               max_iterations: int = 500, period_s: np.ndarray | None = None):
+    self.segments, self.n_commands, self.n_fixed = segments, n_commands, n_fixed
+    self.h, self.plant, self.drive, self.smoothing = timestep_s, tuple(plant), drive, smoothing
+    self.ceiling_ma = float(ceiling_ma)
+    used = sorted({c for s in segments for c in s.command if c >= 0})
+    self.decided = [c for c in used if c >= n_fixed]  # commands that reach the horizon
+    t0 = segments[0].start * timestep_s
+    self._functions: dict[tuple[int, int], ca.Function] = {}
+    node_t, node_w, self._plan = [], [], []
+    for seg in segments:
+      duration = seg.steps * timestep_s
+      substeps = max(1, math.ceil(duration / step_s - 1e-9))
+      self._plan.append((self._segment_function(seg.steps, substeps), seg.command))
+      for j in range(substeps):
+        t = seg.start * timestep_s - t0 + (j + 1) * duration / substeps
+        node_t.append(t)
+        node_w.append(duration / substeps if t > evaluation_start_s + 1e-12 else 0.0)
+    self.node_time_s = np.array(node_t)
+    weights = np.array(node_w)
+    self.node_weight = weights / max(weights.sum(), 1e-300)
+    self.period_s = (np.full(n_commands, 1.0 / drive.frequency_hz) if period_s is None
+                     else np.asarray(period_s, float))
+    self._build(charge_weight, effort_weight, angle_range_rad, max_iterations)
+
+  def _segment_function(self, steps: int, substeps: int) -> ca.Function:
+    key = (steps, substeps)
+    if key not in self._functions:
+      x, v = ca.SX.sym("x", 8), ca.SX.sym("v", 4)  # v = (on_q, alpha_q, on_h, alpha_h)
+      d = self.drive
+      inputs = [(v[2 * i] * d.contraction_rate_per_s,
+                 v[2 * i] * d.contraction_rate_per_s + (1 - v[2 * i]) * d.relaxation_rate_per_s,
+                 v[2 * i + 1], v[2 * i]) for i in range(2)]
+      end, nodes = rk4_segment(x, inputs, self.plant, self.smoothing, steps * self.h, substeps)
+      self._functions[key] = ca.Function(f"seg_{steps}_{substeps}", [x, v],
+                                         [end, ca.vertcat(*[n[4] for n in nodes])])
+    return self._functions[key]
+
+  def _muscle_inputs(self, current):
+    d = self.drive
+    return (chemical_on(current, self.smoothing),
+            smooth_recruitment(current, d.pulse_width_us, d.threshold_uc, d.saturation_uc,
+                               d.smoothstep, self.smoothing))
+
+  def _build(self, charge_weight, effort_weight, angle_range_rad, max_iterations) -> None:
+    n_seg, n_dec = len(self.segments), len(self.decided)
+    # Scaled decision variables (IPOPT converges poorly on N/m next to rad): each state over
+    # its natural size (K0, F0, 1 rad, 10 rad/s, 1), each current over the ceiling.
+    pk = self.plant
+    self._scale = np.array([pk[Q_MAX_STIFFNESS], pk[H_MAX_STIFFNESS], pk[Q_MAX_FORCE],
+                            pk[H_MAX_FORCE], 1.0, 10.0, 1.0, 1.0])
+    sx = ca.DM(self._scale)
+    Xs = ca.MX.sym("X", 8, n_seg + 1)
+    Us = ca.MX.sym("U", 2, n_dec)
+    X = Xs * ca.repmat(sx, 1, n_seg + 1)
+    U = Us * self.ceiling_ma
+    x0 = ca.MX.sym("x0", 8)
+    fixed = ca.MX.sym("fixed", 2, self.n_fixed)
+    ref = ca.MX.sym("ref", len(self.node_time_s))
+    slot = {c: j for j, c in enumerate(self.decided)}
+
+    def current(c, i):
+      if c < 0:
+        return None
+      return fixed[i, c] if c < self.n_fixed else U[i, slot[c]]
+
+    g, thetas = [(X[:, 0] - x0) / sx], []
+    for s, (fn, command) in enumerate(self._plan):
+      v = []
+      for i in range(2):
+        cur = current(command[i], i)
+        v += [0.0, 0.0] if cur is None else list(self._muscle_inputs(cur))
+      end, nodes = fn(X[:, s], ca.vertcat(*v))
+      g.append((X[:, s + 1] - end) / sx)
+      thetas.append(nodes)
+    theta = ca.vertcat(*thetas)
+    err = theta * _DEG - ref
+    f = ca.dot(ca.DM(self.node_weight), err * err)
+    d = self.drive
+    if n_dec:
+      per = ca.DM(self.period_s[self.decided]).T
+      f = f + charge_weight * ca.sum2(ca.sum1(U) * per) * d.pulse_width_us * d.frequency_hz * 1e-6
+      f = f + effort_weight * ca.sumsqr(U)
+    w = ca.vertcat(ca.vec(Xs), ca.vec(Us))
+    p = ca.vertcat(x0, ca.vec(fixed), ref)
+    gg = ca.vertcat(*g)
+    self._n_w, self._n_x, self._n_g = w.numel(), X.numel(), gg.numel()
+    self._theta = ca.Function("theta", [w, p], [theta, f])
+    self._simulate_functions = None
+    opts = {"expand": True, "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
+                      "tol": 1e-8}}
+    self._solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": f, "g": gg}, opts)
+    lam = ca.MX.sym("lam", gg.numel())
+    lam_x = ca.MX.sym("lam_x", w.numel())
+    grad = ca.gradient(f + ca.dot(lam, gg), w) + lam_x
+    self._kkt = ca.Function("kkt", [w, p, lam, lam_x], [grad, gg]).expand()
+    lo, hi = angle_range_rad
+    lbx = np.full((8, n_seg + 1), -np.inf)
+    ubx = np.full((8, n_seg + 1), np.inf)
+    lbx[4, :], ubx[4, :] = lo, hi
+    self._lbx = np.concatenate([lbx.ravel(order="F"), np.zeros(2 * n_dec)])
+    self._ubx = np.concatenate([ubx.ravel(order="F"), np.ones(2 * n_dec)])
+
+  def simulate(self, x0, currents_ma: np.ndarray) -> np.ndarray:
+    """The smoothed model's shooting nodes (n_segments + 1, 8) under ``currents_ma``
+    (n_commands, 2): a forward pass, the feasible start of a solve."""
+    x = np.asarray(x0, float)
+    states = [x]
+    for fn, command in self._plan:
+      v = []
+      for i in range(2):
+        c = command[i]
+        v += [0.0, 0.0] if c < 0 else [float(y) for y in self._muscle_inputs(currents_ma[c, i])]
+      x = np.asarray(fn(x, v)[0]).ravel()
+      states.append(x)
+    return np.array(states)
+
+  def solve(self, x0, reference_deg: np.ndarray, currents_ma: np.ndarray,
+            states: np.ndarray | None = None, multipliers=None) -> Solution:
+    """Solves from the guess ``currents_ma`` (n_commands, 2; the first ``n_fixed`` rows are the
+    fixed commands) and ``states`` (default: :meth:`simulate` of the guess); ``reference_deg``
+    at :attr:`node_time_s`. ``multipliers`` (lam_g, lam_x) of an earlier solve warm-start the
+    duals."""
+    currents_ma = np.clip(np.asarray(currents_ma, float), 0.0, self.ceiling_ma)
+    if states is None:
+      states = self.simulate(x0, currents_ma)
+    w0 = np.concatenate([(np.asarray(states) / self._scale).T.ravel(order="F"),
+                         currents_ma[self.decided].T.ravel(order="F") / self.ceiling_ma])
+    p = np.concatenate([np.asarray(x0, float),
+                        currents_ma[:self.n_fixed].T.ravel(order="F"),
+                        np.asarray(reference_deg, float)])
+    args = dict(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=0.0, ubg=0.0)
+    if multipliers is not None:
+      args.update(lam_g0=multipliers[0], lam_x0=multipliers[1])
+    start = time.perf_counter()
+    out = self._solver(**args)
+    solve_s = time.perf_counter() - start
+    stats = self._solver.stats()
+    w = np.asarray(out["x"]).ravel()
+    lam_g, lam_x = np.asarray(out["lam_g"]).ravel(), np.asarray(out["lam_x"]).ravel()
+    self.last_multipliers = (lam_g, lam_x)
+    grad, g = self._kkt(w, p, lam_g, lam_x)
+    theta, f = self._theta(w, p)
+    theta = np.asarray(theta).ravel()
+    err = theta * _DEG - np.asarray(reference_deg, float)
+    currents = currents_ma.copy()
+    u = w[self._n_x:].reshape(-1, 2) * self.ceiling_ma
+    currents[self.decided] = u
+    unused = np.ones(len(currents), dtype=bool)
+    unused[:self.n_fixed] = False
+    unused[self.decided] = False
+    currents[unused] = 0.0  # their effect starts after the horizon
+    iterations = stats.get("iterations", {})
+    inf_du = iterations.get("inf_du", [math.nan])
+    return Solution(
+        currents_ma=currents, states=w[:self._n_x].reshape(-1, 8) * self._scale,
+        node_time_s=self.node_time_s.copy(), node_angle_rad=theta,
+        objective=float(f), tracking_rms_deg=float(np.sqrt(np.dot(self.node_weight, err * err))),
+        stationarity=float(np.max(np.abs(np.asarray(grad)))) if self._n_w else 0.0,
+        constraint_violation=float(np.max(np.abs(np.asarray(g)))) if self._n_g else 0.0,
+        ipopt_dual_infeasibility=float(inf_du[-1]) if len(inf_du) else math.nan,
+        iterations=int(stats.get("iter_count", 0)), success=bool(stats.get("success", False)),
+        status=str(stats.get("return_status", "")), solve_s=solve_s)
