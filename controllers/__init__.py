@@ -7,7 +7,7 @@ allocation, :mod:`controllers.hosm` for the paper's law, :mod:`controllers.basel
 others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.params`, :mod:`fesmj.records`,
-:mod:`fesmj.stimulator`.
+:mod:`fesmj.stimulator`; :mod:`controllers.nmpc` also :mod:`fesmj.optimal` (casadi).
 """
 
 from __future__ import annotations
@@ -34,6 +34,11 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
 
 CONTROLLERS: dict[str, type[Controller]] = {
     c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID)}
+try:  # the NMPC needs casadi, an optional dependency (pip install fesmj[optimal])
+  from controllers.nmpc import NMPC, NMPCParams
+  CONTROLLERS[NMPC.name] = NMPC
+except ImportError:  # without casadi there is no nmpc controller
+  pass
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.
@@ -99,6 +104,9 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
                                           tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
+  if getattr(cls, "needs_model", False):  # a model-based law (the NMPC): the loop's model
+    return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward,
+               reference=reference, plant=plant, stim=stim)
   return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)
 
 

@@ -156,6 +156,8 @@ def run_config_tracking(config: RunConfig, *, progress: bool = False,
   metrics = dict(scenario=scen.name, controller=controller, backend=sim.backend, preset=preset,
                  duration_s=float(t[-1]), **metrics, mujoco_warnings=sim.mujoco_warnings,
                  wall_s=sim.wall_s, **loop_metrics(config, sim))
+  if hasattr(ctrl, "metrics"):  # a controller's own figures (the NMPC's solve times)
+    metrics.update(ctrl.metrics())
   saved = dict(_run_config(scen, controller, ctrl, sim, preset, dict(config.overrides), plant,
                            stim, config.scenario.duration_s, config), run=config.to_json())
   return TrackingRun(scenario=scen, controller=controller, backend=sim.backend, preset=preset,

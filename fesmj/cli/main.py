@@ -3,6 +3,7 @@
     fesmj compare [SCENARIO] [--json] [--out DIR] [--preset NAME] [--set KEY=VALUE ...]
     fesmj run [SCENARIO | --reference FILE] [--controller NAME] [--backend mujoco|analytic]
               [--json] [--out DIR] [--no-plots] [--preset NAME] [--set KEY=VALUE ...]
+    fesmj optimal [SCENARIO] [--profile NAME] [--json] [--out DIR] [--set opt.KEY=VALUE ...]
     fesmj render RUN_DIR | SCENARIO [--out FILE.mp4] [--fps F] [--width W] [--height H]
                  [--speed X] [--panel-width P]
     fesmj sweep SCENARIO --n N --uncertainty FRACTION --out DIR [--workers K]
@@ -18,7 +19,7 @@ the imports. When stdout's reader goes away (``| head``) fesmj stops printing wi
 traceback and still writes its ``--out`` folder; a command whose only output was the printing
 (``fesmj list``) then exits with 141, as a shell reports a command ended by a closed pipe.
 
-One module per verb (:mod:`fesmj.cli.run`, ``compare``, ``render``, ``sweep``, ``bench``,
+One module per verb (:mod:`fesmj.cli.run`, ``optimal``, ``compare``, ``render``, ``sweep``, ``bench``,
 ``listing``), each with ``add_parser(sub)`` and ``run(args) -> status``; shared option helpers in
 :mod:`fesmj.cli.options`. The command line calls only public names of the library.
 
@@ -33,15 +34,15 @@ import errno
 import sys
 from typing import Sequence
 
-from fesmj.cli import bench, compare, listing, render, run, sweep, validate
+from fesmj.cli import bench, compare, listing, optimal, render, run, sweep, validate
 from fesmj.cli.options import Parser, detach_stdout, restore_interrupt_handler
 from fesmj.errors import FesmjError, GLUnavailable, InputError, SimulationError
 
 __all__ = ["main"]
 
 #: The verbs, in the order ``fesmj --help`` lists them.
-VERBS = {"compare": compare, "run": run, "render": render, "bench": bench, "sweep": sweep,
-         "list": listing, "validate": validate}
+VERBS = {"compare": compare, "run": run, "optimal": optimal, "render": render, "bench": bench,
+         "sweep": sweep, "list": listing, "validate": validate}
 
 
 def _build_parser() -> argparse.ArgumentParser:

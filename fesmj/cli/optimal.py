@@ -1,0 +1,89 @@
+"""``fesmj optimal``: the physical limit of a loop, the optimal stimulation sequence replayed
+open loop on the exact model (:mod:`fesmj.optimal.limit`).
+
+May use: every fesmj module and :mod:`controllers` (the command line is the top layer: it
+resolves names), through their public names.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from fesmj.cli.options import (add_length_options, add_loop_options, add_overrides, claimed,
+                               loop_overrides, report_result)
+from fesmj.errors import InputError
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(sub) -> None:
+  from fesmj.plant.params import PRESET_NAMES
+  from fesmj.scenarios.tracking import DEFAULT_SCENARIO, SCENARIOS
+
+  opt = sub.add_parser(
+      "optimal", help="the physical limit: the optimal stimulation sequence (CasADi + IPOPT on "
+                      "the twin), replayed open loop on the exact model",
+      description="Finds the stimulation sequence (one value per pulse per muscle, on the "
+                  "device's grid) that minimises the tracking error of a scenario on its loop, "
+                  "by direct multiple shooting on the twin's equations (smoothed), and replays "
+                  "it open loop on MuJoCo and the twin. Needs casadi (pip install "
+                  "fesmj[optimal]).")
+  opt.add_argument("scenario", nargs="?", default=None,
+                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO})")
+  opt.add_argument("--backend", default="mujoco",
+                   help="the replay reported and written: mujoco (default) or analytic")
+  opt.add_argument("--preset", default=None,
+                   help=f"plant preset: {', '.join(PRESET_NAMES)} (default paper, or the "
+                        "profile's)")
+  add_overrides(opt, "override a parameter: opt.* (the problem: opt.charge_weight, "
+                     "opt.period_s, opt.step_s, ...), smooth.* (the smoothing widths), stim.*, "
+                     "scenario.*, or a plant field (repeatable)")
+  add_loop_options(opt)
+  add_length_options(opt)
+  opt.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+  opt.add_argument("--out", default=None, metavar="DIR",
+                   help="write the replay's run folder (as fesmj run --out) into DIR")
+  opt.add_argument("--no-plots", action="store_true", help="with --out: skip the PNG")
+
+
+def run(args) -> int:
+  from fesmj.config import RunConfig, SolverOptions, parse_override_args
+  try:
+    from fesmj.optimal.limit import optimal_run, split_options
+  except ImportError as err:
+    if "casadi" not in str(err):
+      raise
+    raise InputError("fesmj optimal", "casadi missing",
+                     "casadi installed: pip install 'fesmj[optimal]' (casadi >= 3.6)") from None
+  from fesmj.outputs.run_files import write_run_outputs
+
+  overrides = loop_overrides(args, parse_override_args(args.overrides))
+  overrides, options, smoothing = split_options(overrides)
+  with claimed(args.out):
+    config = RunConfig.parse(overrides, preset=args.preset, controller="hosm",
+                             scenario=args.scenario, duration_s=args.duration_s,
+                             solver=SolverOptions(backend=args.backend,
+                                                  timestep_s=args.timestep_s,
+                                                  integrator=args.integrator),
+                             profile=args.profile, seed=args.seed)
+    result = optimal_run(config, options, smoothing,
+                         command=["fesmj", "optimal", *sys.argv[2:]])
+    run = result.run
+    return report_result(args, run.metrics, lambda: _print_summary(run.metrics),
+                         lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+
+
+def _print_summary(m) -> None:
+  o = m["optimal"]
+  print(f"fesmj optimal: {m['scenario']} on the {m['profile']} loop, preset {m['preset']}; "
+        f"{o['commands']} commands per muscle")
+  print(f"  replayed RMS error: {m['rms_error_deg']:.3f} deg on {m['backend']}, "
+        f"{m['rms_error_other_backend_deg']:.3f} deg on {m['other_backend']}; the optimiser's "
+        f"prediction {o['predicted_rms_error_deg']:.3f} deg")
+  print(f"  IPOPT: {o['ipopt_status']} after {o['ipopt_iterations']} iterations, "
+        f"{o['solve_s']:.1f} s; KKT stationarity {o['kkt_stationarity']:.2e}, constraints "
+        f"{o['kkt_constraint_violation']:.2e}")
+  i, q = m["max_current_ma"], m["charge_mc"]
+  print(f"  peak current: quadriceps {i['quadriceps']:.1f} mA, hamstrings {i['hamstrings']:.1f} "
+        f"mA; charge: quadriceps {q['quadriceps']:.3f} mC, hamstrings {q['hamstrings']:.3f} mC",
+        flush=True)

@@ -1,0 +1,152 @@
+"""The physical limit by optimal control (fesmj.optimal, issue 13 item 2) on small problems: the
+symbolic model is the twin's, the schedule is the loop's, IPOPT's solution satisfies the KKT
+conditions, the replay reproduces the optimiser's trajectory within its smoothing error, and
+refining the control grid does not raise the optimum."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi")
+
+from fesmj.config import RunConfig  # noqa: E402
+from fesmj.layouts import pack_plant  # noqa: E402
+from fesmj.optimal.limit import OptimalOptions, optimal_run, split_options  # noqa: E402
+from fesmj.optimal.model import Smoothing, symbolic_rhs  # noqa: E402
+from fesmj.optimal.schedule import LoopTiming, loop_segments  # noqa: E402
+from fesmj.twin.kernel import rhs  # noqa: E402
+
+#: Widths far below the test states' scales, so that the smoothed law is the exact one there.
+TIGHT = Smoothing(velocity_m_s=1e-9, force_n=1e-9, recruitment=1e-6, current_ma=1e-6)
+
+
+def _params(preset, profile=None):
+  config = RunConfig.parse({}, preset=preset, controller="hosm", scenario="steps",
+                           profile=profile)
+  return pack_plant(config.load_plant().params)
+
+
+@pytest.mark.parametrize("preset,profile", [("paper", None), (None, "clinical")])
+def test_symbolic_rhs_is_the_twin_kernel_away_from_the_kinks(preset, profile):
+  p = _params(preset, profile)
+  x = ca.SX.sym("x", 8)
+  inputs = [(ca.SX.sym(f"{m}{j}") for j in range(4)) for m in "qh"]
+  inputs = [tuple(v) for v in inputs]
+  flat = [v for pair in inputs for v in pair]
+  fn = ca.Function("f", [x, *flat], [symbolic_rhs(x, inputs, p, TIGHT)])
+  rng = np.random.default_rng(3)
+  for _ in range(20):
+    state = [rng.uniform(100, 9000), rng.uniform(150, 8000), rng.uniform(-40, 900),
+             rng.uniform(20, 500), rng.uniform(0.3, 2.4), rng.uniform(-4, 5),
+             rng.uniform(0, 0.3), rng.uniform(0, 0.2)]
+    on_q, on_h = rng.integers(0, 2, size=2)
+    a_q, a_h = rng.uniform(0.05, 0.95, size=2)
+    u_q = 10.0 if on_q else -8.0
+    u_h = 30.0 if on_h else -15.0
+    exact = np.array(rhs(state, u_q, a_q, u_h, a_h, p))
+    sym = np.asarray(fn(state, max(u_q, 0), abs(u_q), a_q, float(on_q),
+                        max(u_h, 0), abs(u_h), a_h, float(on_h))).ravel()
+    assert np.allclose(sym, exact, rtol=1e-6, atol=1e-6), (state, sym - exact)
+
+
+def test_segments_follow_the_devices_latency_delay_and_pulse_train():
+  # 30 Hz on a 1e-4 s step, 20 ms latency, 31 ms (q) and 12 ms (h) delays, 28 ms active window.
+  timing = LoopTiming(timestep_s=1e-4, device=True, on_pulses=True, control_steps=1,
+                      frequency_hz=30.0, latency_steps=200, emd_steps=(310, 120),
+                      pulse_train=True, pulse_active_s=0.028)
+  segments, instants = loop_segments(timing, 2000)
+  assert list(instants[:3]) == [0, 334, 667]  # the first steps at or after k/30 s
+  assert segments[0].start == 0 and segments[0].command == (-1, -1)
+  # the hamstrings feel pulse 0 from 200 + 120 steps for 280 steps, the quadriceps from 510
+  on_h = [s for s in segments if s.command[1] == 0]
+  on_q = [s for s in segments if s.command[0] == 0]
+  assert on_h[0].start == 320 and sum(s.steps for s in on_h) == 280
+  assert on_q[0].start == 510 and sum(s.steps for s in on_q) == 280
+  assert sum(s.steps for s in segments) == 2000
+
+
+def test_segments_of_the_ideal_stimulator_are_its_control_periods():
+  timing = LoopTiming(timestep_s=1e-4, device=False, on_pulses=False, control_steps=70,
+                      frequency_hz=30.0, latency_steps=0, emd_steps=(0, 0), pulse_train=False,
+                      pulse_active_s=0.012)
+  segments, instants = loop_segments(timing, 350)
+  assert [(s.start, s.steps, s.command) for s in segments] == [
+      (70 * k, 70, (k, k)) for k in range(5)]
+  assert list(instants) == [0, 70, 140, 210, 280]
+
+
+def _small(duration_s=0.9, extra=None):
+  """A small problem: the steps' first 0.9 s (the knee held at 90 deg, then the step to 130
+  deg at 1 s is out of it: a 1.3 s run includes 0.3 s of it) on the ideal loop."""
+  over, opt, smooth = split_options({"opt.period_s": "0.05", "opt.step_s": "0.01",
+                                     **(extra or {})})
+  config = RunConfig.parse(over, preset="paper", controller="hosm", scenario="steps",
+                           duration_s=duration_s)
+  return config, opt, smooth
+
+
+@pytest.fixture(scope="module")
+def small_optimum():
+  config, opt, smooth = _small(1.3)
+  return optimal_run(config, opt, smooth)
+
+
+def test_optimum_satisfies_the_kkt_conditions(small_optimum):
+  sol = small_optimum.solution
+  assert sol.success, sol.status
+  assert sol.stationarity < 1e-6  # measured about 1e-10
+  assert sol.constraint_violation < 1e-8  # measured about 1e-13
+  m = small_optimum.run.metrics
+  assert m["controller"] == "optimal" and m["optimal"]["converged"]
+  assert m["optimal"]["kkt_stationarity"] == sol.stationarity
+
+
+def test_replay_reproduces_the_optimisers_trajectory_within_its_smoothing(small_optimum):
+  m = small_optimum.run.metrics
+  o = m["optimal"]
+  # the replay on the exact twin and on MuJoCo agree with each other to rounding ...
+  assert abs(m["rms_error_deg"] - m["rms_error_other_backend_deg"]) < 1e-6
+  # ... and with the optimiser's smoothed prediction to its smoothing error (measured 0.37 deg
+  # at most, 0.14 deg in RMS); a wider smoothing of the chemical input's switch gives 4 deg
+  assert o["replay_deviation_max_deg"] < 1.5
+  assert abs(m["rms_error_deg"] - o["predicted_rms_error_deg"]) < 0.5
+  wide = optimal_run(*_small(1.3, {"smooth.current_ma": "0.2"}))
+  assert wide.run.metrics["optimal"]["replay_deviation_max_deg"] > 2 * o["replay_deviation_max_deg"]
+
+
+def test_refining_the_control_grid_does_not_raise_the_optimum(small_optimum):
+  config, opt, smooth = _small(1.3, {"opt.period_s": "0.025"})
+  coarse = small_optimum.solution
+  # the coarse sequence, each value held over two fine periods, is a feasible fine sequence
+  guess = np.repeat(coarse.currents_ma, 2, axis=0)
+  fine = optimal_run(config, opt, smooth, guess_ma=guess).solution
+  assert fine.success
+  assert fine.objective <= coarse.objective * (1 + 1e-6)
+  assert fine.objective < coarse.objective  # measured lower
+
+
+def test_bad_option_names_the_field():
+  from fesmj.errors import InputError
+  with pytest.raises(InputError, match="opt.step_s"):
+    split_options({"opt.step_s": "-1"})
+  with pytest.raises(InputError, match="opt.nope"):
+    split_options({"opt.nope": "1"})
+
+
+def test_cli_optimal_prints_the_replayed_error_and_writes_a_run_folder(tmp_path, capsys):
+  from fesmj.cli.main import main
+  from fesmj.render import RunSeries
+  out = tmp_path / "run"
+  status = main(["optimal", "steps", "--preset", "paper", "--duration-s", "0.6",
+                 "--set", "opt.period_s=0.05", "--set", "opt.step_s=0.01", "--json",
+                 "--out", str(out)])
+  assert status == 0
+  metrics = json.loads(capsys.readouterr().out)
+  assert metrics["controller"] == "optimal" and math.isfinite(metrics["rms_error_deg"])
+  assert json.loads((out / "metrics.json").read_text()) == metrics
+  config = json.loads((out / "config.json").read_text())
+  assert len(config["sequence"]["current_q_ma"]) == 12  # 0.6 s / 0.05 s
+  series = RunSeries.from_run_dir(out)  # what fesmj render reads
+  assert len(series.time_s) > 500
