@@ -17,9 +17,11 @@ longer than the period is a missed deadline (the loop here waits for it, a real 
 would not). :meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_median_s`` and
 ``missed_deadlines`` into the run's metrics.
 
-Tuning [choice]: a 0.3 s horizon covers the 51 ms latency plus delay of the clinical loop and
-the muscle's rise (about 0.1 s); 20 IPOPT iterations from the warm start keep a solve near
-the 33 ms pulse period on one core; the effort weight only regularises.
+Tuning [choice], by hand on the clinical steps: a 0.6 s horizon covers the 51 ms latency plus
+delay of the clinical loop and the physio muscle's rise and fall; 20 IPOPT iterations from the
+warm start bound a solve's time (a full solve did no better); the effort weight only
+regularises; the shifted warm start keeps each coming current at least at the recruitment
+threshold (below it the recruitment is flat and a solve finds no gradient).
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.plant.params`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal`, :mod:`fesmj.sensors`,
@@ -49,6 +51,12 @@ __all__ = ["NMPC", "NMPCParams"]
 
 #: The grid (s) on which the controller lays out the loop's timing [choice]: the MJCF's step.
 MODEL_STEP_S = 1e-4
+#: The prediction's recruitment smoothing [choice]: 5 % of the threshold-to-saturation span,
+#: wider than the optimal-control problem's 1 %: a solve of a few iterations that starts below
+#: the threshold, where the recruitment is flat, otherwise finds no gradient.
+RECRUITMENT_SMOOTHING = 0.05
+#: The currents' first guess, as a recruited fraction [choice]: inside the recruitment's slope.
+GUESS_FRACTION = 0.3
 #: Shortest control period the NMPC accepts (s) [choice]: one IPOPT solve takes milliseconds.
 MIN_PERIOD_S = 1e-3
 
@@ -59,9 +67,10 @@ class NMPCParams:
   """The NMPC's settings (module docstring)."""
 
   horizon_s: float = quantity(
-      0.3, "s", lo=0.0, lo_open=True,
+      0.6, "s", lo=0.0, lo_open=True,
       source="[choice] the prediction horizon: the clinical loop's 51 ms of latency and delay "
-             "plus the muscle's rise (about 0.1 s), with margin")
+             "plus the physio muscle's rise and fall (0.2-0.3 s); 0.3 s held 90 deg to 5 deg "
+             "RMS on the clinical steps' first second, 0.6 s to 3.4 deg")
   step_s: float = quantity(
       0.01, "s", lo=0.0, lo_open=True,
       source="[choice] the prediction's longest RK4 substep (the muscle's time constants are "
@@ -154,6 +163,9 @@ class NMPC(Controller):
       ceiling = min(ceiling, stim.profile.current_max_ma)
       self._grid = stim.profile.current_step_ma
     self._ceiling = ceiling
+    self._threshold_ma = min(ceiling, stim.threshold_charge_uc * 1e3 / stim.pulse_width_us)
+    self._guess_ma = min(ceiling, (stim.threshold_charge_uc + GUESS_FRACTION * (
+        stim.saturation_charge_uc - stim.threshold_charge_uc)) * 1e3 / stim.pulse_width_us)
     drive = MuscleDrive(
         pulse_width_us=stim.pulse_width_us, threshold_uc=stim.threshold_charge_uc,
         saturation_uc=stim.saturation_charge_uc,
@@ -162,16 +174,19 @@ class NMPC(Controller):
         relaxation_rate_per_s=stim.relaxation_rate_per_s, frequency_hz=stim.frequency_hz)
     self.problem = ShootingProblem(
         segments, self._n_commands, n_fixed=past, timestep_s=h, plant=pack_plant(plant),
-        drive=drive, smoothing=Smoothing(), ceiling_ma=ceiling, step_s=params.step_s,
+        drive=drive, smoothing=Smoothing(recruitment=RECRUITMENT_SMOOTHING), ceiling_ma=ceiling, step_s=params.step_s,
         effort_weight=params.effort_weight, angle_range_rad=plant.range_rad,
         max_iterations=int(params.max_iterations),
-        period_s=np.full(self._n_commands, period_s))
+        period_s=np.full(self._n_commands, period_s),
+        ipopt_options=dict(warm_start_init_point="yes", mu_init=1e-4, tol=1e-6,
+                           acceptable_tol=1e-4, acceptable_iter=2))
 
   def _reset(self) -> None:
     from fesmj.loop.records import KneeState  # the rest state the runs start from
     self._x = np.array(KneeState().as_vector())
     self._sent = np.zeros((self._past, 2))  # the last commands, oldest first
-    self._plan = np.zeros((self._n_commands, 2))
+    self._plan = np.full((self._n_commands, 2), self._guess_ma)
+    self._multipliers = None
     self.solve_times_s: list[float] = []
     self.unconverged = 0
 
@@ -183,10 +198,16 @@ class NMPC(Controller):
     x = self._x.copy()
     x[4] = angle_rad
     x[5] += p.velocity_gain * (velocity_rad_s - x[5])
-    guess = np.vstack([self._sent, self._plan[self._past + 1:], self._plan[-1:]])
+    # The shifted plan, each coming current at least at the recruitment threshold: the last
+    # commands of a horizon barely act and fall to 0, where the flat recruitment would hold
+    # them (and, shifted, every later solve) with no gradient.
+    ahead = np.maximum(np.vstack([self._plan[self._past + 1:], self._plan[-1:]]),
+                       self._threshold_ma)
+    guess = np.vstack([self._sent, ahead])
     ref = np.array([math.degrees(self.reference(time_s + t)[0])
                     for t in self.problem.node_time_s])
-    solution = self.problem.solve(x, ref, guess)
+    solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
+    self._multipliers = self.problem.last_multipliers
     self.solve_times_s.append(solution.solve_s)
     self.unconverged += not solution.success
     i_q, i_h = (deliverable(float(v), self._ceiling, self._grid)[0]

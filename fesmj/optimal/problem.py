@@ -93,7 +93,7 @@ class ShootingProblem:
     step_s: the longest RK4 substep (s).
     charge_weight (deg^2/mC), effort_weight (deg^2/mA^2): penalties.
     angle_range_rad: bounds on Theta at the shooting nodes (the joint range).
-    max_iterations: IPOPT's limit.
+    max_iterations: IPOPT's limit; ``ipopt_options``: more IPOPT options (a warm start's).
   """
 
   def __init__(self, segments: list[Segment], n_commands: int, *, n_fixed: int = 0,
@@ -101,7 +101,8 @@ class ShootingProblem:
                ceiling_ma: float, evaluation_start_s: float = 0.0, step_s: float = 5e-3,
                charge_weight: float = 0.0, effort_weight: float = 0.0,
                angle_range_rad: tuple[float, float] = (0.0, math.pi),
-               max_iterations: int = 500, period_s: np.ndarray | None = None):
+               max_iterations: int = 500, period_s: np.ndarray | None = None,
+               ipopt_options: dict | None = None):
     self.segments, self.n_commands, self.n_fixed = segments, n_commands, n_fixed
     self.h, self.plant, self.drive, self.smoothing = timestep_s, tuple(plant), drive, smoothing
     self.ceiling_ma = float(ceiling_ma)
@@ -123,7 +124,8 @@ class ShootingProblem:
     self.node_weight = weights / max(weights.sum(), 1e-300)
     self.period_s = (np.full(n_commands, 1.0 / drive.frequency_hz) if period_s is None
                      else np.asarray(period_s, float))
-    self._build(charge_weight, effort_weight, angle_range_rad, max_iterations)
+    self._build(charge_weight, effort_weight, angle_range_rad, max_iterations,
+                dict(ipopt_options or {}))
 
   def _segment_function(self, steps: int, substeps: int) -> ca.Function:
     key = (steps, substeps)
@@ -144,7 +146,8 @@ class ShootingProblem:
             smooth_recruitment(current, d.pulse_width_us, d.threshold_uc, d.saturation_uc,
                                d.smoothstep, self.smoothing))
 
-  def _build(self, charge_weight, effort_weight, angle_range_rad, max_iterations) -> None:
+  def _build(self, charge_weight, effort_weight, angle_range_rad, max_iterations,
+             ipopt_options) -> None:
     n_seg, n_dec = len(self.segments), len(self.decided)
     # Scaled decision variables (IPOPT converges poorly on N/m next to rad): each state over
     # its natural size (K0, F0, 1 rad, 10 rad/s, 1), each current over the ceiling.
@@ -191,7 +194,7 @@ class ShootingProblem:
     self._simulate_functions = None
     opts = {"expand": True, "print_time": False,
             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
-                      "tol": 1e-8}}
+                      "tol": 1e-8, **ipopt_options}}
     self._solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": f, "g": gg}, opts)
     lam = ca.MX.sym("lam", gg.numel())
     lam_x = ca.MX.sym("lam_x", w.numel())
