@@ -144,7 +144,7 @@ class NMPC(Controller):
            latency_steps(plant.hamstrings.electromechanical_delay_s, h))
     period_steps = max(1, int(round(period_s / h)))
     past = math.ceil((lat + max(emd)) / period_steps) + 1
-    ahead = max(1, math.ceil(params.horizon_s / period_s))
+    ahead = max(2, math.ceil(params.horizon_s / period_s - 1e-9))
     timing = LoopTiming(timestep_s=h, device=device, on_pulses=device,
                         control_steps=period_steps, frequency_hz=stim.frequency_hz,
                         latency_steps=lat, emd_steps=emd,

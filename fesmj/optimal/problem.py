@@ -124,6 +124,9 @@ class ShootingProblem:
     self.node_weight = weights / max(weights.sum(), 1e-300)
     self.period_s = (np.full(n_commands, 1.0 / drive.frequency_hz) if period_s is None
                      else np.asarray(period_s, float))
+    # A long problem keeps its segments as function calls (memory and time grow with the
+    # expanded graph); a short one (the NMPC's) is expanded, faster per iteration.
+    self._expand = len(segments) <= 100
     self._build(charge_weight, effort_weight, angle_range_rad, max_iterations,
                 dict(ipopt_options or {}))
 
@@ -192,7 +195,7 @@ class ShootingProblem:
     self._n_w, self._n_x, self._n_g = w.numel(), X.numel(), gg.numel()
     self._theta = ca.Function("theta", [w, p], [theta, f])
     self._simulate_functions = None
-    opts = {"expand": True, "print_time": False,
+    opts = {"expand": self._expand, "print_time": False,
             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
                       "tol": 1e-8, **ipopt_options}}
     self._solver = ca.nlpsol("ocp", "ipopt", {"x": w, "p": p, "f": f, "g": gg}, opts)
