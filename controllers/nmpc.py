@@ -23,9 +23,9 @@ warm start bound a solve's time (a full solve did no better); the effort weight 
 regularises; the shifted warm start keeps each coming current at least at the recruitment
 threshold (below it the recruitment is flat and a solve finds no gradient).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.stimulator`,
-:mod:`fesmj.plant.params`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal`, :mod:`fesmj.sensors`,
-:mod:`fesmj.loop.records` (the rest state), numpy.
+May use: :mod:`controllers.base`, :mod:`fesmj.errors`, :mod:`fesmj.records`,
+:mod:`fesmj.stimulator`, :mod:`fesmj.plant.params`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal`,
+:mod:`fesmj.sensors`, :mod:`fesmj.loop.records` (the rest state), numpy.
 """
 
 from __future__ import annotations
@@ -174,7 +174,8 @@ class NMPC(Controller):
         relaxation_rate_per_s=stim.relaxation_rate_per_s, frequency_hz=stim.frequency_hz)
     self.problem = ShootingProblem(
         segments, self._n_commands, n_fixed=past, timestep_s=h, plant=pack_plant(plant),
-        drive=drive, smoothing=Smoothing(recruitment=RECRUITMENT_SMOOTHING), ceiling_ma=ceiling, step_s=params.step_s,
+        drive=drive, smoothing=Smoothing(recruitment=RECRUITMENT_SMOOTHING), ceiling_ma=ceiling,
+        step_s=params.step_s,
         effort_weight=params.effort_weight, angle_range_rad=plant.range_rad,
         max_iterations=int(params.max_iterations),
         period_s=np.full(self._n_commands, period_s),

@@ -18,7 +18,8 @@ The ideal stimulator has no pulse clock: the optimiser holds each value for ``op
 
 May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.problem`, :mod:`fesmj.optimal.schedule`,
 :mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`,
-:mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`, numpy.
+:mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
+:mod:`fesmj.outputs.files`, numpy.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from fesmj.loop.closed_loop import ClosedLoop
 from fesmj.loop.simulate import KneeState, simulate, steps_for
 from fesmj.metrics import tracking_metrics
 from fesmj.optimal.model import Smoothing
+from fesmj.outputs.files import versions
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.schedule import LoopTiming, loop_segments
 from fesmj.records import apply_overrides, documented, plain, quantity, validate_fields
@@ -257,7 +259,6 @@ def _replay(config: RunConfig, prepared, currents, instants_s, backend: str) -> 
                  preset=config.preset, duration_s=float(t[-1]), **metrics,
                  mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
                  **loop_metrics(config, sim))
-  from fesmj.outputs.files import versions
   saved = dict(scenario=scen.name, description=scen.description, duration_s=scen.duration_s,
                controller="optimal", control_period_s=float(np.min(np.diff(instants_s)))
                if len(instants_s) > 1 else scen.duration_s, backend=sim.backend,

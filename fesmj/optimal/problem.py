@@ -18,7 +18,8 @@ sent), the rest decisions, and it can be solved again from a warm start.
 IPOPT: Waechter & Biegler 2006, Math. Program. 106:25; CasADi: Andersson et al. 2019, Math.
 Program. Comput. 11:1.
 
-May use: :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`, casadi, numpy.
+May use: :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`, casadi,
+numpy.
 """
 
 from __future__ import annotations
