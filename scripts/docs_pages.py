@@ -41,7 +41,7 @@ SCRIPTS = ROOT / "scripts"
 #: The pages that may hold generated blocks.
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
-         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md")
+         "docs/physiology.md", "docs/fatigue.md", "docs/envs.md", "docs/optimal.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -58,6 +58,7 @@ DATA_FILES = {
     "scripts/fatigue_study.py": "docs/data/fatigue_study.json",
     "scripts/env_docs.py": "docs/data/envs.json",
     "scripts/ppo_knee.py": "docs/data/ppo_knee.json",
+    "scripts/optimal_study.py": "docs/data/optimal.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"

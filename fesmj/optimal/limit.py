@@ -4,8 +4,9 @@ replayed open loop on the exact model.
 :func:`optimal_run` builds the loop of a run configuration (plant, device, delays: exactly what
 ``fesmj run`` would run), solves the optimal-control problem of :mod:`fesmj.optimal.problem`
 on it, rounds the continuous optimum to the device's current grid (a device takes 2 mA steps:
-fesmj solves the continuous problem, then rounds to the grid and replays; the rounding is
-part of what the replay measures), and replays the sequence open loop through
+fesmj solves the continuous problem, then rounds to the grid by sum-up rounding,
+:func:`sum_up_rounding`, and replays; the rounding is part of what the replay measures), and
+replays the sequence open loop through
 :func:`fesmj.loop.simulate.simulate`, the loop of ``fesmj run``, on MuJoCo and on the twin.
 The figure reported (``rms_error_deg``) is the replay's on the chosen backend; the optimiser's
 own prediction and the replay's deviation from it are reported beside it. The optimiser knows
@@ -42,12 +43,14 @@ from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.schedule import LoopTiming, loop_segments
 from fesmj.records import apply_overrides, documented, plain, quantity, validate_fields
 from fesmj.sensors import latency_steps
-from fesmj.stimulator import STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand
+from fesmj.stimulator import (STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand,
+                              recruitment)
 from fesmj.stimulator import StimulationMode
 from fesmj.stimulator.devices import deliverable
 from fesmj.tracking import TrackingRun, loop_metrics, prepare_run
 
-__all__ = ["OptimalOptions", "OptimalRun", "optimal_run", "split_options", "loop_problem"]
+__all__ = ["OptimalOptions", "OptimalRun", "optimal_run", "split_options", "loop_problem",
+           "sum_up_rounding"]
 
 
 @documented
@@ -143,6 +146,9 @@ def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothin
   plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
   h = plant.timestep_s
   device = stim.profile is not None
+  if device:  # the chemical input's switch spans the half grid step that rounds to 0 (off)
+    smoothing = dataclasses.replace(
+        smoothing, current_ma=max(smoothing.current_ma, 0.5 * stim.profile.current_step_ma))
   timing = LoopTiming(
       timestep_s=h, device=device, on_pulses=prepared.control_steps is None,
       control_steps=prepared.control_steps or 1, frequency_hz=stim.frequency_hz,
@@ -169,6 +175,31 @@ def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothin
       effort_weight=options.effort_weight, angle_range_rad=plant.params.range_rad,
       max_iterations=int(options.max_iterations), period_s=period)
   return prepared, timing, segments, instants, problem, ceiling
+
+
+def sum_up_rounding(currents_ma: np.ndarray, step_ma: float, ceiling_ma: float,
+                    stim) -> np.ndarray:
+  """The continuous currents (n, 2) on the device's grid by sum-up rounding on the recruited
+  fraction (Sager, Reinelt & Bock 2009, Math. Program. 118:109): pulse by pulse, the grid
+  current whose recruitment is nearest the continuous one's plus the rounding error carried
+  from the earlier pulses (the nearest current among equals), so that the recruited fraction
+  summed over any stretch of pulses stays within one grid step's of the optimum's. No grid
+  (``step_ma`` 0): the currents as they are."""
+  if step_ma <= 0.0:
+    return np.asarray(currents_ma, float).copy()
+  top = deliverable(ceiling_ma, ceiling_ma, step_ma)[0]
+  grid = np.arange(0.0, top + 0.5 * step_ma, step_ma)
+  alpha = np.array([recruitment(float(c), stim.pulse_width_us, stim) for c in grid])
+  out = np.zeros_like(np.asarray(currents_ma, float))
+  for i in range(2):
+    carry = 0.0
+    for k, value in enumerate(np.asarray(currents_ma, float)[:, i]):
+      target = recruitment(float(value), stim.pulse_width_us, stim) + carry
+      cost = np.abs(alpha - target) + 1e-9 * np.abs(grid - value)
+      j = int(np.argmin(cost))
+      out[k, i] = grid[j]
+      carry = target - alpha[j]
+  return out
 
 
 def _guess_current(stim, fraction: float, ceiling: float) -> float:
@@ -202,8 +233,7 @@ def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
     raise InputError("guess_ma", np.shape(guess_ma), f"shape ({len(instants)}, 2)")
   solution = problem.solve(x0, ref, guess_ma)
   step = stim.profile.current_step_ma if stim.profile is not None else 0.0
-  currents = np.array([[deliverable(float(v), ceiling, step)[0] for v in row]
-                       for row in solution.currents_ma])
+  currents = sum_up_rounding(solution.currents_ma, step, ceiling, stim)
   instants_s = instants * h
   runs = {}
   for backend in ("mujoco", "analytic"):

@@ -14,7 +14,7 @@ optimal sequence replayed on the exact model (:mod:`fesmj.optimal.replay`). The 
   :func:`fesmj.stimulator.recruited_fraction`;
 * whether the chemical input is on (I > 0): on(I) = 1 - exp(-I / e_I), so that u_ch =
   on U_c - (1 - on) U_r while the pulse is active (exact at I = 0, and within exp(-10) of the
-  exact law from 10 e_I on: every non-zero value of a device's grid).
+  exact law from 10 e_I on).
 
 Everything else (moment arm, gravity, damping, passive moment, fatigue) is smooth and written
 as it is. ``p`` is the packed plant (:func:`fesmj.layouts.pack_plant`); the state layout is
@@ -61,10 +61,13 @@ class Smoothing:
       source="[choice] e_x: 1 % of the threshold-to-saturation charge span")
   current_ma: float = quantity(
       0.005, "mA", lo=0.0, lo_open=True,
-      source="[choice] e_I: 5 uA. The optimum uses sub-threshold currents (any I > 0 turns the "
-             "chemical input on, which speeds the muscle's relaxation, MODEL.md section 5); a "
-             "width of 0.2 mA let it reach inputs the exact law cannot give (4 deg of replay "
-             "deviation on a 1.3 s steps problem, 0.37 deg at 5 uA)")
+      source="[choice] e_I: 5 uA on the ideal stimulator. The optimum uses sub-threshold "
+             "currents (any I > 0 turns the chemical input on, which speeds the muscle's "
+             "relaxation, MODEL.md section 5); a width of 0.2 mA let it reach inputs the exact "
+             "law cannot give (4 deg of replay deviation on a 1.3 s steps problem, 0.37 deg at "
+             "5 uA). On a device at least half its current step: a current below it rounds to "
+             "0, off (1.0 mA on the RehaStim 2: 0.3 deg of deviation on the clinical steps' "
+             "first second, 3 deg at 5 uA)")
 
   def __post_init__(self):
     validate_fields(self)
