@@ -207,6 +207,7 @@ NOT_RESULTS = {
         "sweep of the 12 s step scenario",
         "alternating 1 and 2 workers",                 # what bench_sweep.py compares
     ],
+    "docs/optimal.md": [],  # every number an input in code spans, or generated
     "docs/envs.md": [
         "the paper's 12 s",                            # the steps scenario's length (the task)
         "tracks the 12 s steps",

@@ -150,3 +150,21 @@ def test_cli_optimal_prints_the_replayed_error_and_writes_a_run_folder(tmp_path,
   assert len(config["sequence"]["current_q_ma"]) == 12  # 0.6 s / 0.05 s
   series = RunSeries.from_run_dir(out)  # what fesmj render reads
   assert len(series.time_s) > 500
+
+
+def test_sum_up_rounding_keeps_the_recruitment_on_average_and_every_value_on_the_grid():
+  from fesmj.optimal.limit import sum_up_rounding
+  from fesmj.stimulator import recruitment
+  config = RunConfig.parse({}, preset=None, controller="hosm", scenario="steps",
+                           profile="clinical")
+  stim = config.stimulation
+  cont = np.column_stack([np.full(40, 41.3), np.linspace(0.0, 57.0, 40)])
+  out = sum_up_rounding(cont, 2.0, 80.0, stim)
+  assert np.all(np.abs(out / 2.0 - np.round(out / 2.0)) < 1e-12) and out.max() <= 80.0
+  assert set(out[:, 0]) == {40.0, 42.0}  # 41.3 mA alternates between its two grid neighbours
+  for i in range(2):
+    want = [recruitment(v, stim.pulse_width_us, stim) for v in cont[:, i]]
+    got = [recruitment(v, stim.pulse_width_us, stim) for v in out[:, i]]
+    # the summed recruitment stays within one grid step's recruitment of the optimum's
+    assert np.max(np.abs(np.cumsum(got) - np.cumsum(want))) < 0.06
+  assert np.array_equal(sum_up_rounding(cont, 0.0, 80.0, stim), cont)  # no grid: unchanged
