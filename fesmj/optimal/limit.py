@@ -4,8 +4,8 @@ replayed open loop on the exact model.
 :func:`optimal_run` builds the loop of a run configuration (plant, device, delays: exactly what
 ``fesmj run`` would run), solves the optimal-control problem of :mod:`fesmj.optimal.problem`
 on it, rounds the continuous optimum to the device's current grid (a device takes 2 mA steps:
-fesmj solves the continuous problem, then rounds to the grid by sum-up rounding,
-:func:`sum_up_rounding`, and replays; the rounding is part of what the replay measures), and
+fesmj solves the continuous problem, then rounds to the grid pulse by pulse on the model,
+:func:`sequential_rounding`, and replays; the rounding is part of what the replay measures), and
 replays the sequence open loop through
 :func:`fesmj.loop.simulate.simulate`, the loop of ``fesmj run``, on MuJoCo and on the twin.
 The figure reported (``rms_error_deg``) is the replay's on the chosen backend; the optimiser's
@@ -43,14 +43,13 @@ from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.schedule import LoopTiming, loop_segments
 from fesmj.records import apply_overrides, documented, plain, quantity, validate_fields
 from fesmj.sensors import latency_steps
-from fesmj.stimulator import (STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand,
-                              recruitment)
+from fesmj.stimulator import STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand
 from fesmj.stimulator import StimulationMode
 from fesmj.stimulator.devices import deliverable
 from fesmj.tracking import TrackingRun, loop_metrics, prepare_run
 
 __all__ = ["OptimalOptions", "OptimalRun", "optimal_run", "split_options", "loop_problem",
-           "sum_up_rounding"]
+           "sequential_rounding"]
 
 
 @documented
@@ -177,28 +176,47 @@ def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothin
   return prepared, timing, segments, instants, problem, ceiling
 
 
-def sum_up_rounding(currents_ma: np.ndarray, step_ma: float, ceiling_ma: float,
-                    stim) -> np.ndarray:
-  """The continuous currents (n, 2) on the device's grid by sum-up rounding on the recruited
-  fraction (Sager, Reinelt & Bock 2009, Math. Program. 118:109): pulse by pulse, the grid
-  current whose recruitment is nearest the continuous one's plus the rounding error carried
-  from the earlier pulses (the nearest current among equals), so that the recruited fraction
-  summed over any stretch of pulses stays within one grid step's of the optimum's. No grid
+def sequential_rounding(problem: ShootingProblem, x0, reference_deg: np.ndarray,
+                        currents_ma: np.ndarray, step_ma: float, ceiling_ma: float,
+                        lookahead_s: float = 0.2) -> np.ndarray:
+  """The continuous optimum (n, 2) on the device's grid, pulse by pulse in the order the pulses
+  act: of the two grid neighbours of each muscle's continuous current (four pairs), the pair
+  whose effect over the next ``lookahead_s`` [choice: 0.2 s, the muscle's rise] tracks
+  ``reference_deg`` best on the smoothed model, from the state that the pulses rounded before
+  gave, the later pulses still continuous. Rounding each current to its nearest grid point
+  instead lets the open-loop replay drift: its small force errors add up. No grid
   (``step_ma`` 0): the currents as they are."""
+  cont = np.clip(np.asarray(currents_ma, float), 0.0, ceiling_ma)
   if step_ma <= 0.0:
-    return np.asarray(currents_ma, float).copy()
+    return cont.copy()
   top = deliverable(ceiling_ma, ceiling_ma, step_ma)[0]
-  grid = np.arange(0.0, top + 0.5 * step_ma, step_ma)
-  alpha = np.array([recruitment(float(c), stim.pulse_width_us, stim) for c in grid])
-  out = np.zeros_like(np.asarray(currents_ma, float))
-  for i in range(2):
-    carry = 0.0
-    for k, value in enumerate(np.asarray(currents_ma, float)[:, i]):
-      target = recruitment(float(value), stim.pulse_width_us, stim) + carry
-      cost = np.abs(alpha - target) + 1e-9 * np.abs(grid - value)
-      j = int(np.argmin(cost))
-      out[k, i] = grid[j]
-      carry = target - alpha[j]
+  out = cont.copy()
+  firsts = [(problem.first_segment(c), c) for c in range(len(cont))]
+  order = sorted((f, c) for f, c in firsts if f >= 0)
+  x, at = np.asarray(x0, float), 0
+  n_seg = len(problem.segments)
+  for first, c in order:
+    if first > at:
+      x, _ = problem.rollout(x, out, at, first)
+      at = first
+    t_end = problem.node_time_s[problem.node_range(first, first + 1)][0] + lookahead_s
+    last = first + 1
+    while last < n_seg and problem.node_time_s[problem.node_range(last, last + 1)][0] < t_end:
+      last += 1
+    nodes = problem.node_range(first, last)
+    options = [sorted({min(math.floor(v / step_ma) * step_ma, top),
+                       min(math.ceil(v / step_ma) * step_ma, top)}) for v in cont[c]]
+    best, best_cost = None, math.inf
+    for i_q in options[0]:
+      for i_h in options[1]:
+        out[c] = (i_q, i_h)
+        _, theta = problem.rollout(x, out, first, last)
+        cost = float(np.sum((np.degrees(theta) - reference_deg[nodes]) ** 2))
+        if cost < best_cost:
+          best, best_cost = (i_q, i_h), cost
+    out[c] = best
+  unused = [c for f, c in firsts if f < 0]
+  out[unused] = 0.0
   return out
 
 
@@ -233,7 +251,7 @@ def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
     raise InputError("guess_ma", np.shape(guess_ma), f"shape ({len(instants)}, 2)")
   solution = problem.solve(x0, ref, guess_ma)
   step = stim.profile.current_step_ma if stim.profile is not None else 0.0
-  currents = sum_up_rounding(solution.currents_ma, step, ceiling, stim)
+  currents = sequential_rounding(problem, x0, ref, solution.currents_ma, step, ceiling)
   instants_s = instants * h
   runs = {}
   for backend in ("mujoco", "analytic"):

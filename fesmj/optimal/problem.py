@@ -111,8 +111,9 @@ class ShootingProblem:
     self.decided = [c for c in used if c >= n_fixed]  # commands that reach the horizon
     t0 = segments[0].start * timestep_s
     self._functions: dict[tuple[int, int], ca.Function] = {}
-    node_t, node_w, self._plan = [], [], []
+    node_t, node_w, self._plan, self._node_start = [], [], [], []
     for seg in segments:
+      self._node_start.append(len(node_t))
       duration = seg.steps * timestep_s
       substeps = max(1, math.ceil(duration / step_s - 1e-9))
       self._plan.append((self._segment_function(seg.steps, substeps), seg.command))
@@ -210,6 +211,33 @@ class ShootingProblem:
     lbx[4, :], ubx[4, :] = lo, hi
     self._lbx = np.concatenate([lbx.ravel(order="F"), np.zeros(2 * n_dec)])
     self._ubx = np.concatenate([ubx.ravel(order="F"), np.ones(2 * n_dec)])
+
+  def rollout(self, x, currents_ma: np.ndarray, first: int, last: int):
+    """(state at the start of segment ``last``, knee angles (rad) at the nodes of segments
+    ``first`` to ``last`` - 1) of the smoothed model from state ``x`` at segment ``first``."""
+    x = np.asarray(x, float)
+    thetas = []
+    for fn, command in self._plan[first:last]:
+      v = []
+      for i in range(2):
+        c = command[i]
+        v += [0.0, 0.0] if c < 0 else [float(y) for y in self._muscle_inputs(currents_ma[c, i])]
+      end, nodes = fn(x, v)
+      x = np.asarray(end).ravel()
+      thetas.append(np.asarray(nodes).ravel())
+    return x, (np.concatenate(thetas) if thetas else np.zeros(0))
+
+  def node_range(self, first: int, last: int) -> slice:
+    """The nodes of segments ``first`` to ``last`` - 1 (indices into :attr:`node_time_s`)."""
+    stop = self._node_start[last] if last < len(self._node_start) else len(self.node_time_s)
+    return slice(self._node_start[first], stop)
+
+  def first_segment(self, command: int) -> int:
+    """The first segment in which ``command`` drives a muscle (-1: none)."""
+    for j, (_, used) in enumerate(self._plan):
+      if command in used:
+        return j
+    return -1
 
   def simulate(self, x0, currents_ma: np.ndarray) -> np.ndarray:
     """The smoothed model's shooting nodes (n_segments + 1, 8) under ``currents_ma``
