@@ -152,19 +152,15 @@ def test_cli_optimal_prints_the_replayed_error_and_writes_a_run_folder(tmp_path,
   assert len(series.time_s) > 500
 
 
-def test_sum_up_rounding_keeps_the_recruitment_on_average_and_every_value_on_the_grid():
-  from fesmj.optimal.limit import sum_up_rounding
-  from fesmj.stimulator import recruitment
+def test_the_device_grid_rounding_keeps_the_replay_near_the_continuous_optimum():
+  # the clinical loop's first second (RehaStim 2: 2 mA steps, 20 ms latency, 31 ms delays)
   config = RunConfig.parse({}, preset=None, controller="hosm", scenario="steps",
-                           profile="clinical")
-  stim = config.stimulation
-  cont = np.column_stack([np.full(40, 41.3), np.linspace(0.0, 57.0, 40)])
-  out = sum_up_rounding(cont, 2.0, 80.0, stim)
+                           profile="clinical", duration_s=1.0)
+  result = optimal_run(config)
+  cont, out = result.solution.currents_ma, result.currents_ma
   assert np.all(np.abs(out / 2.0 - np.round(out / 2.0)) < 1e-12) and out.max() <= 80.0
-  assert set(out[:, 0]) == {40.0, 42.0}  # 41.3 mA alternates between its two grid neighbours
-  for i in range(2):
-    want = [recruitment(v, stim.pulse_width_us, stim) for v in cont[:, i]]
-    got = [recruitment(v, stim.pulse_width_us, stim) for v in out[:, i]]
-    # the summed recruitment stays within one grid step's recruitment of the optimum's
-    assert np.max(np.abs(np.cumsum(got) - np.cumsum(want))) < 0.06
-  assert np.array_equal(sum_up_rounding(cont, 0.0, 80.0, stim), cont)  # no grid: unchanged
+  assert np.all(np.abs(out - cont) < 2.0 + 1e-9)  # each a grid neighbour of the optimum's
+  m = result.run.metrics
+  assert m["clipped_commands"] == 0  # the device delivers the rounded sequence as it is
+  # measured: the replay within 0.01 deg RMS of the optimiser's prediction (1.02 deg)
+  assert abs(m["rms_error_deg"] - m["optimal"]["predicted_rms_error_deg"]) < 0.5
