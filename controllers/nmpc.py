@@ -9,7 +9,7 @@ the first pair (on the device's grid), shift the rest as the next solve's warm s
 the NMPC of FES control (Cocofest's NMPC: Benoussaad et al., Cocofest, and Mohammed, Poignet,
 Fraisse & Guiraud 2012, Robotica 30:1; direct multiple shooting as Bock & Plitt 1984), here on
 the twin's own equations. Estimation: the twin is run in the controller on the currents it
-sent, from rest; at each sample its angle (and, with ``velocity_gain``, its velocity) are
+sent, from rest; at each sample its angle (and, with ``velocity_gain`` > 0, its velocity) is
 replaced by the measurement (a model-based observer of the unmeasured muscle states).
 
 Real time: every solve's wall time is kept and compared with the control period; a solve
@@ -19,7 +19,8 @@ would not). :meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_medi
 
 Tuning [choice], by hand on the clinical steps: a 0.6 s horizon covers the 51 ms latency plus
 delay of the clinical loop and the physio muscle's rise and fall; 20 IPOPT iterations from the
-warm start bound a solve's time (a full solve did no better); the effort weight only
+warm start bound a solve's time (a full solve did no better); the model's velocity, not the
+low-passed measurement (``velocity_gain`` 0); the effort weight only
 regularises; the shifted warm start keeps each coming current at least at the recruitment
 threshold (below it the recruitment is flat and a solve finds no gradient).
 
@@ -83,9 +84,11 @@ class NMPCParams:
       20, "-", lo=1.0,
       source="[choice] IPOPT iterations per solve from the warm start (real-time budget)")
   velocity_gain: float = quantity(
-      1.0, "-", lo=0.0, hi=1.0,
+      0.0, "-", lo=0.0, hi=1.0,
       source="[choice] how much of the measured velocity replaces the model's at each sample "
-             "(1: all of it; the angle is always replaced)")
+             "(the angle is always replaced). 0: the clinical goniometer's 10 Hz low-passed "
+             "velocity lags; on the clinical loop (twin) trusting the model's velocity gave "
+             "3.6 deg RMS on the steps and 0.8 deg on the gait, the measured one 5.8 and 4.5")
 
   def __post_init__(self):
     validate_fields(self)
