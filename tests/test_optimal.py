@@ -13,7 +13,7 @@ ca = pytest.importorskip("casadi")
 
 from fesmj.config import RunConfig  # noqa: E402
 from fesmj.layouts import pack_plant  # noqa: E402
-from fesmj.optimal.limit import OptimalOptions, optimal_run, split_options  # noqa: E402
+from fesmj.optimal.limit import optimal_run, split_options  # noqa: E402
 from fesmj.optimal.model import Smoothing, symbolic_rhs  # noqa: E402
 from fesmj.optimal.schedule import LoopTiming, loop_segments  # noqa: E402
 from fesmj.twin.kernel import rhs  # noqa: E402
@@ -77,9 +77,10 @@ def test_segments_of_the_ideal_stimulator_are_its_control_periods():
   assert list(instants) == [0, 70, 140, 210, 280]
 
 
-def _small(duration_s=0.9, extra=None):
-  """A small problem: the steps' first 0.9 s (the knee held at 90 deg, then the step to 130
-  deg at 1 s is out of it: a 1.3 s run includes 0.3 s of it) on the ideal loop."""
+def _small(duration_s, extra=None):
+  """A small problem on the ideal loop (paper knee): the steps' first ``duration_s`` s (1.3 s:
+  the hold at 90 deg and the first 0.3 s after the step to 130 deg), one current pair per
+  50 ms, 10 ms RK4 substeps."""
   over, opt, smooth = split_options({"opt.period_s": "0.05", "opt.step_s": "0.01",
                                      **(extra or {})})
   config = RunConfig.parse(over, preset="paper", controller="hosm", scenario="steps",
