@@ -278,6 +278,9 @@ def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
   metrics = {**run.metrics, **extra}
   saved = dict(run.config, controller="optimal",
                command=command or ["fesmj", "optimal", scen.name],
+               replay_note="an open-loop replay of 'sequence' on the loop that 'run' describes; "
+                           "run's controller is not used (fesmj run --config would run it, not "
+                           "the replay)",
                sequence=dict(time_s=instants_s.tolist(), current_q_ma=currents[:, 0].tolist(),
                              current_h_ma=currents[:, 1].tolist()))
   run = dataclasses.replace(run, controller="optimal", metrics=metrics, config=saved)
