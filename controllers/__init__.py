@@ -7,7 +7,7 @@ allocation, :mod:`controllers.hosm` for the paper's law, :mod:`controllers.basel
 others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.params`, :mod:`fesmj.records`,
-:mod:`fesmj.stimulator`.
+:mod:`fesmj.stimulator`; :mod:`controllers.nmpc` also :mod:`fesmj.optimal` (casadi).
 """
 
 from __future__ import annotations
@@ -38,6 +38,11 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
 CONTROLLERS: dict[str, type[Controller]] = {
     c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC,
                         ILCImplicitSMC)}
+try:  # the NMPC needs casadi, an optional dependency (pip install fesmj[optimal])
+  from controllers.nmpc import NMPC
+  CONTROLLERS[NMPC.name] = NMPC
+except ImportError:  # without casadi there is no nmpc controller
+  pass
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.
@@ -105,10 +110,10 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
                                           tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
-  if getattr(cls, "needs_model", False):  # a law with a predictor on the twin
+  if getattr(cls, "needs_model", False):  # a model-based law (predictor, NMPC): the loop's model
     if feedforward is not None:
       raise InputError("ctrl.feedforward", ff_params.feedforward.value,
-                       f"none with {name}: its predictor already previews the reference")
+                       f"none with {name}: its model already previews the reference")
     return cls(params, CoContraction(alloc, stim), period,
                plant=PlantParams() if plant is None else plant, stim=stim, reference=reference)
   return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)

@@ -42,7 +42,7 @@ SCRIPTS = ROOT / "scripts"
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
          "docs/physiology.md", "docs/fatigue.md", "docs/envs.md", "docs/identification.md",
-         "docs/clinical_control.md")
+         "docs/clinical_control.md", "docs/optimal.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {
@@ -61,6 +61,7 @@ DATA_FILES = {
     "scripts/ppo_knee.py": "docs/data/ppo_knee.json",
     "scripts/identify_study.py": "docs/data/identify_study.json",
     "scripts/clinical_control.py": "docs/data/clinical_control.json",
+    "scripts/optimal_study.py": "docs/data/optimal.json",
 }
 
 BLOCK = re.compile(r"<!-- begin generated: (?P<script>[^:\s]+): (?P<spec>.*?) -->"
