@@ -1,6 +1,14 @@
 """The controllers for the pulse-rate loop against fesmj's earlier ones (docs/clinical_control.md).
 
     nice python scripts/clinical_control.py [--data FILE] [--figure FILE] [--quick]
+    python scripts/clinical_control.py --limits-from docs/data/optimal.json
+
+``--limits-from`` runs nothing: it takes the physical limits from the optimal study's JSON
+(``scripts/optimal_study.py``: ``fesmj optimal`` replayed on MuJoCo, its cases
+``optimal_SCENARIO_clinical``, the clinical profile on the physio knee) and writes each clinical
+run's ratio to its limit into FILE. The study has no limit for the other two loops (its ideal
+loop commands every 10 ms, the runs here every 2 ms or 1e-4 s; it has no paper-knee clinical
+case), so those ratios stay unmeasured.
 
 Every controller runs ``steps`` and ``gait`` on the MuJoCo knee (1e-4 s RK4) in three loops:
 
@@ -102,6 +110,21 @@ def optimal_rms(scenario: str, profile: str | None, preset: str | None) -> float
   if done.returncode != 0:
     return None
   return float(json.loads(done.stdout.strip().splitlines()[-1])["rms_error_deg"])
+
+
+def add_limits(results: dict, study: dict) -> None:
+  """Fills ``optimal_rms_deg`` and each run's ``ratio_to_limit`` from the optimal study's
+  cases (module docstring): the clinical loop (physio knee) only."""
+  for scenario in SCENARIOS:
+    case = study["cases"].get(f"optimal_{scenario}_clinical")
+    if case is not None:
+      results["optimal_rms_deg"][f"clinical|{scenario}"] = float(case["rms_error_deg"])
+  for entry in results["runs"]:
+    best = results["optimal_rms_deg"].get(f"{entry['loop']}|{entry['scenario']}")
+    if best and "metrics" in entry:
+      entry["metrics"]["ratio_to_limit"] = entry["metrics"]["rms_error_deg"] / best
+  results["optimal_available"] = any(results["optimal_rms_deg"].values())
+  results["limits_from"] = "docs/data/optimal.json (scripts/optimal_study.py)"
 
 
 def hamstrings_limit_deg() -> dict:
@@ -249,6 +272,17 @@ def findings(results: dict) -> str:
   if not results["optimal_available"]:
     lines.append("- ratio to the physical limit: not measured (no `fesmj optimal` in this "
                  "build)")
+  else:
+    for scenario in SCENARIOS:
+      limit = results["optimal_rms_deg"].get(f"clinical|{scenario}")
+      if limit is None:
+        continue
+      rows = [r for r in results["runs"] if r["loop"] == "clinical" and r["scenario"] == scenario
+              and "ratio_to_limit" in r.get("metrics", {})]
+      cells = ", ".join(f"`{r['controller']}` {r['metrics']['ratio_to_limit']:.2f}×"
+                        for r in rows)
+      lines.append(f"- `{scenario}`, clinical (physio knee): the physical limit (`fesmj "
+                   f"optimal`, replayed) is {limit:.2f}° RMS; over it: {cells}")
   return "\n".join(lines)
 
 
@@ -280,8 +314,16 @@ def main(argv: list[str] | None = None) -> int:
   parser.add_argument("--data", default=str(DATA / "clinical_control.json"))
   parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "clinical_control.png"))
   parser.add_argument("--quick", action="store_true", help="two controllers, 2 s runs")
+  parser.add_argument("--limits-from", default=None,
+                      help="only fill the ratios to the limit from this optimal_study JSON")
   args = parser.parse_args(argv)
   started, t0 = machine(), time.perf_counter()
+  if args.limits_from:
+    results = json.loads(Path(args.data).read_text())["results"]
+    add_limits(results, json.loads(Path(args.limits_from).read_text()))
+    print(findings(results))
+    write_data(args.data, results, started=started)
+    return 0
   results, series = run_all(args.quick)
   results["wall_s"] = time.perf_counter() - t0
   if not args.quick:

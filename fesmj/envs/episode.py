@@ -75,9 +75,10 @@ class Episode:
     self.control = np.zeros((longest, task.nc))
     self.delivered = np.zeros((longest, 3))
     self.records = np.zeros((longest, task.nrec))
-    #: kernel results of the last env step: charge, steps done, measured angle and velocity,
-    #: sum of squared errors, largest |error|, least and largest angle (fesmj.envs.kernel)
-    self.res = np.zeros(8)
+    #: kernel results of the last env step (fesmj.envs.kernel.segment_sense): charge, steps
+    #: done, measured angle and velocity, sum of squared errors, largest |error|, least and
+    #: largest angle, and the angle, delivered stimulation and reference after the last step
+    self.res = np.zeros(13)
     self._obs = np.zeros(task.n_obs)
 
   # --- before the physics -------------------------------------------------------------------
@@ -120,49 +121,51 @@ class Episode:
   def finish(self, records: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool,
                                                                dict[str, Any]]:
     """(observation, reward, terminated, truncated, info) of the env step whose kernels have
-    run (``records``, default ``self.records``; ``self.res``)."""
-    t, p, res = self.task, self.pipe, self.res
+    run (``records``, default ``self.records``; ``self.res``, read once as Python floats)."""
+    t = self.task
+    (charge, good, m_angle, m_velocity, sq, worst, least, largest, theta, i_q, i_h, pw,
+     ref_now) = self.res.tolist()
+    n_ok = int(good)
     n0, nstep = self.segment
-    charge, n_ok = res[0], int(res[1])
-    self.measured = (res[2], res[3])
-    sq = res[4]
+    self.measured = (m_angle, m_velocity)
     self.sq_error += sq
-    if res[5] > self.worst_error:
-      self.worst_error = res[5]
+    if worst > self.worst_error:
+      self.worst_error = worst
     self.charge += charge
     self.k += 1
-    records = self.records if records is None else records
-    last = records[n_ok - 1] if n_ok > 0 else records[0]
     lo, hi = t.range_rad
     info: dict[str, Any] = {}
     terminated = False
-    theta = last[t.c_theta]
-    if n_ok < nstep:
+    if n_ok < nstep or not (lo <= least and largest <= hi):
+      records = self.records if records is None else records
       terminated = True
-      info["diverged"] = dict(time_s=(n0 + n_ok + 1) * t.h,  # and the last finite state
-                              state=self.state_of(last))
-    elif res[6] < lo or res[7] > hi:  # at any physics step of the env step
-      terminated = True
-      angles = records[:n_ok, t.c_theta]
-      first = int(np.flatnonzero((angles < lo) | (angles > hi))[0])
-      info["left_range"] = dict(time_s=float(records[first, 0]),
-                                angle_deg=math.degrees(angles[first]))
+      if n_ok < nstep:
+        info["diverged"] = dict(time_s=(n0 + n_ok + 1) * t.h,  # and the last finite state
+                                state=self.state_of(records[max(n_ok - 1, 0)]))
+      else:  # the first physics step of the env step outside the range
+        angles = records[:n_ok, t.c_theta]
+        first = int(np.flatnonzero((angles < lo) | (angles > hi))[0])
+        info["left_range"] = dict(time_s=float(records[first, 0]),
+                                  angle_deg=math.degrees(angles[first]))
     truncated = not terminated and self.k >= self.n_env_steps
     e_deg = math.degrees(math.sqrt(sq / n_ok)) if n_ok else 0.0
     c = charge / (nstep * t.top_charge) if t.top_charge > 0 else 0.0
-    reward = (math.exp(-(e_deg / t.options.error_scale_deg) ** 2)
-              * (1.0 - t.options.charge_weight * min(c, 1.0)))
+    options = t.options
+    reward = (math.exp(-(e_deg / options.error_scale_deg) ** 2)
+              * (1.0 - options.charge_weight * min(c, 1.0)))
     n_now = n0 + n_ok
-    j = max(n_ok - 1, 0)
-    delivered = self.delivered
-    info.update(time_s=n_now * t.h, error_deg=math.degrees(theta - t.ref[n_now]),
-                current_ma=(delivered[j, 0], delivered[j, 1]), pulse_width_us=delivered[j, 2],
-                clipped_actions=self.clipped_actions, clipped_commands=int(p.cnt[CNT_CLIPPED]),
-                pulses=int(p.cnt[CNT_PULSES]))
+    cnt = self.pipe.cnt
+    info.update(time_s=n_now * t.h, error_deg=math.degrees(theta - ref_now),
+                current_ma=(i_q, i_h), pulse_width_us=pw, clipped_actions=self.clipped_actions,
+                clipped_commands=int(cnt[CNT_CLIPPED]), pulses=int(cnt[CNT_PULSES]))
     self.done = terminated or truncated
     if self.done:
       info["metrics"] = self.metrics(n_now)
-    return self.observation(last, n_now), reward, terminated, truncated, info
+    record = None
+    if options.observe_state:
+      records = self.records if records is None else records
+      record = records[max(n_ok - 1, 0)]
+    return self.observation(record, ref_now), reward, terminated, truncated, info
 
   def state_of(self, record: np.ndarray) -> dict[str, float]:
     """The knee state of a record, by name (:data:`fesmj.layouts.STATE_NAMES`' quantities)."""
@@ -174,11 +177,12 @@ class Episode:
                 F_q=float(record[aq + ACT_FORCE]), F_h=float(record[ah + ACT_FORCE]),
                 phi_q=float(record[aq + ACT_FATIGUE]), phi_h=float(record[ah + ACT_FATIGUE]))
 
-  def observation(self, record: np.ndarray, n_now: int) -> np.ndarray:
-    """The observation at physics step ``n_now`` (module docstring), clipped into its box."""
+  def observation(self, record: np.ndarray | None, ref_now: float) -> np.ndarray:
+    """The observation now (module docstring), clipped into its box: ``ref_now`` the reference
+    angle (rad), ``record`` the state's record (read with ``observe_state`` only)."""
     t = self.task
     obs = self._obs
-    obs[0], obs[1], obs[2] = self.measured[0], self.measured[1], t.ref[n_now]
+    obs[0], obs[1], obs[2] = self.measured[0], self.measured[1], ref_now
     preview = t.options.preview
     k = min(self.k, self.n_env_steps)
     obs[3:3 + preview] = self.ref_at_bounds[k + 1:k + 1 + preview]
@@ -190,7 +194,8 @@ class Episode:
                            record[aq + ACT_FORCE] / params.quadriceps.max_force_n,
                            record[ah + ACT_FORCE] / params.hamstrings.max_force_n,
                            record[t.c_theta], record[t.c_omega])
-    return np.minimum(np.maximum(obs, t.obs_low), t.obs_high)
+    out = np.maximum(obs, t.obs_low)
+    return np.minimum(out, t.obs_high, out=out)
 
   def metrics(self, n_now: int) -> dict[str, Any]:
     """The run metrics fesmj computes (:func:`fesmj.metrics.tracking_metrics`) over the

@@ -78,8 +78,9 @@ def _segment_sense(n0, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, s
   at the expected time (a batch simulation whose warnings rise stops stepping and repeats its
   last record; MuJoCo resets an ``MjData`` it finds in a bad state). ``res[1:8]`` = (good
   records, measured angle rad, velocity estimate rad/s, sum of squared true errors rad^2,
-  largest |error| rad, least and largest knee angle rad); ``res[2:4]`` hold the last
-  measurement on entry."""
+  largest |error| rad, least and largest knee angle rad), ``res[8:13]`` the knee angle (rad),
+  the delivered I_q, I_h (mA) and PW (us), and the reference angle (rad) after the last good
+  record; ``res[2:4]`` hold the last measurement on entry."""
   sq = 0.0
   worst = 0.0
   least, largest = math.inf, -math.inf
@@ -104,6 +105,10 @@ def _segment_sense(n0, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, s
     log[n + 1, 0] = theta
   res[1], res[2], res[3], res[4], res[5] = good, measured_angle, measured_velocity, sq, worst
   res[6], res[7] = least, largest
+  j = good - 1 if good > 0 else 0
+  res[8] = records[good - 1, c_theta] if good > 0 else log[n0, 0]
+  res[9], res[10], res[11] = delivered[j, 0], delivered[j, 1], delivered[j, 2]
+  res[12] = ref[n0 + good]
 
 
 def _segment_single(step_address, m_address, d_address, ctrl, userdata, time_view, qpos, qvel,

@@ -109,7 +109,7 @@ class KneeFESEnv(gymnasium.Env):
     self._bind(self.episode.plant)
     state = self._rest()
     self.episode.start(state)
-    obs = self.episode.observation(state, 0)
+    obs = self.episode.observation(state, float(self.task.ref[0]))
     return obs, dict(time_s=0.0, randomized=dict(self.episode.values))
 
   def step(self, action):

@@ -23,7 +23,7 @@ __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECO
            "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S"]
 
 #: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env steps
-#: faster than MyoSuite's (docs/envs.md gives the speed and the tracking error this step costs
+#: as fast as MyoSuite's (docs/envs.md gives the speed and the tracking error this step costs
 #: against the MJCF's 1e-4 s, written by scripts/env_docs.py).
 DEFAULT_TIMESTEP_S = 1e-3
 #: One env step with the ideal stimulator (s) [choice]: 20 ms, a 50 Hz stimulation rate within

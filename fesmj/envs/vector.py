@@ -102,7 +102,8 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     self.batch.state[i, :] = full
     state = initial_record(episode.plant, self.task, stepper.d)
     episode.start(state)
-    return episode.observation(state, 0), dict(time_s=0.0, randomized=dict(episode.values))
+    return (episode.observation(state, float(self.task.ref[0])),
+            dict(time_s=0.0, randomized=dict(episode.values)))
 
   def _stack(self, i: int, episode: Episode) -> None:
     """Makes sub-env i's per-episode arrays rows of (num_envs, ...) arrays, so that one compiled
