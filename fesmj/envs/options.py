@@ -22,9 +22,9 @@ DEFAULT_SCENARIO = "steps"
 __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECORD_SPEC",
            "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S"]
 
-#: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env steps
-#: as fast as MyoSuite's (docs/envs.md gives the speed and the tracking error this step costs
-#: against the MJCF's 1e-4 s, written by scripts/env_docs.py).
+#: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env's physics
+#: costs about what MyoSuite's env step does (docs/envs.md gives both speeds and the tracking
+#: error this step costs against the MJCF's 1e-4 s, written by scripts/env_docs.py).
 DEFAULT_TIMESTEP_S = 1e-3
 #: One env step with the ideal stimulator (s) [choice]: 20 ms, a 50 Hz stimulation rate within
 #: the 20-50 Hz of FES practice (REALISM.md section 1) and MyoSuite's env step (10 x 2 ms).
