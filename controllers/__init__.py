@@ -7,7 +7,8 @@ allocation, :mod:`controllers.hosm` for the paper's law, :mod:`controllers.basel
 others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.params`, :mod:`fesmj.records`,
-:mod:`fesmj.stimulator`; :mod:`controllers.nmpc` also :mod:`fesmj.optimal` (casadi).
+:mod:`fesmj.stimulator`; :mod:`controllers.nmpc` also :mod:`fesmj.optimal` (casadi, a core
+dependency).
 """
 
 from __future__ import annotations
@@ -38,11 +39,8 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
 CONTROLLERS: dict[str, type[Controller]] = {
     c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC,
                         ILCImplicitSMC)}
-try:  # the NMPC needs casadi, an optional dependency (pip install fesmj[optimal])
-  from controllers.nmpc import NMPC
-  CONTROLLERS[NMPC.name] = NMPC
-except ImportError:  # without casadi there is no nmpc controller
-  pass
+from controllers.nmpc import NMPC  # noqa: E402 - needs casadi, a core dependency
+CONTROLLERS[NMPC.name] = NMPC
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.
@@ -76,8 +74,9 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
     allocation: the co-contraction record the overrides apply to (default: its defaults;
       a scenario such as ``onoff`` passes xi = 0).
     reference, plant: the reference and plant parameters an inverse-model feedforward needs;
-      a predictive law (``implicit_smc``, ``ilc``) predicts on the twin of ``plant`` (default
-      the paper's) and previews ``reference``.
+      a model-based law (``implicit_smc``, ``ilc``, ``nmpc``) predicts on the twin of
+      ``plant`` (default the paper's; ``fesmj run`` passes the controller's model,
+      :attr:`fesmj.config.RunConfig.model`) and previews ``reference``.
   """
   cls = _controller_class(name)
   groups = _parameter_groups(cls)

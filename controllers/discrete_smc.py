@@ -52,7 +52,7 @@ import dataclasses
 
 from controllers.base import Controller, ControlSignals, sign, sliding_variable
 from controllers.hosm import convergence_curve
-from controllers.twin_predictor import TwinPredictor
+from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.records import documented, quantity, validate_fields
 
@@ -61,8 +61,9 @@ __all__ = ["ImplicitSMCParams", "ImplicitSMC", "implicit_selection"]
 
 @documented
 @dataclasses.dataclass(frozen=True)
-class ImplicitSMCParams:
-  """Gains of the implicit, predictive prescribed-convergence law (module docstring)."""
+class ImplicitSMCParams(ObserverParams):
+  """Gains of the implicit, predictive prescribed-convergence law (module docstring); the twin
+  observer's (:class:`controllers.twin_predictor.ObserverParams`) come first."""
 
   slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
                                 source="[paper] lambda of the sliding variable, eq. 3")
@@ -84,20 +85,6 @@ class ImplicitSMCParams:
       10, "-", lo=1, hi=40,
       source="[choice] bisection steps of the root: 2^-10 of the control range is 0.16 mA at "
              "80 mA, below the RehaStim 2's 2 mA grid")
-  observer_gain: float = quantity(
-      0.3, "-", lo=0.0, hi=1.0,
-      source="[choice] the share of the measured angle's residual fed into the twin's angle at "
-             "each sample: the residual decays over a few samples, the goniometer's 0.2 deg "
-             "noise reaches the twin at 0.3 of its size")
-  velocity_gain_per_s: float = quantity(
-      3.0, "1/s", lo=0.0,
-      source="[choice] the residual's gain on the twin's velocity (a second-order observer, "
-             "its pole pair well inside the unit circle at 30 Hz with observer_gain)")
-  measurement_age_s: float = quantity(
-      0.007, "s", lo=0.0, hi=1.0,
-      source="[choice] the measured angle's age: the goniometer's 2 ms latency and half its "
-             "10 ms sample period (fesmj.sensors.SENSOR_PROFILES)")
-
   def __post_init__(self):
     validate_fields(self)
 
@@ -132,10 +119,7 @@ class ImplicitSMC(Controller):
     if plant is None:
       raise InputError("--controller", self.name, "a run with a plant (its twin predicts)")
     self.plant, self.stim, self.reference = plant, stim, reference
-    self.predictor = TwinPredictor(plant, stim, period_s,
-                                   observer_gain=params.observer_gain,
-                                   velocity_gain_per_s=params.velocity_gain_per_s,
-                                   measurement_age_s=params.measurement_age_s)
+    self.predictor = TwinPredictor.observing(plant, stim, period_s, params)
     super().__init__(params, allocation, period_s, feedforward=feedforward)
 
   def _reset(self) -> None:

@@ -8,43 +8,84 @@ commands already sent and still in flight are known and fixed) and 0 <= I <= I_c
 the first pair (on the device's grid), shift the rest as the next solve's warm start. This is
 the NMPC of FES control (Cocofest's NMPC: Benoussaad et al., Cocofest, and Mohammed, Poignet,
 Fraisse & Guiraud 2012, Robotica 30:1; direct multiple shooting as Bock & Plitt 1984), here on
-the twin's own equations. Estimation: the twin is run in the controller on the currents it
-sent, from rest; at each sample its angle (and, with ``velocity_gain`` > 0, its velocity) is
-replaced by the measurement (a model-based observer of the unmeasured muscle states).
+the twin's own equations.
 
-Real time: every solve's wall time is kept and compared with the control period; a solve
-longer than the period is a missed deadline (the loop here waits for it, a real stimulator
-would not). :meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_median_s`` and
-``missed_deadlines`` into the run's metrics.
+Estimation: the twin observer of ``implicit_smc`` (:class:`controllers.twin_predictor.
+TwinPredictor`: the exact twin, not the smoothed prediction model, driven by the commands sent
+as the loop delivers them and corrected by the measured angle's residual, gains
+:class:`~controllers.twin_predictor.ObserverParams`) gives the state each solve starts from.
+Where a solve's currents, rolled through the smoothed model from that state, predict a larger
+objective over the horizon than the warm start (the last plan shifted by a pulse) does, the warm
+start is kept: a solve stopped at its iteration limit can be worse than where it began
+(multiple shooting's iterates are not feasible trajectories), and on the gait one such solve
+cost a stride 1.9 deg RMS. Each kept warm start is counted (``fallback_solves``).
 
-Tuning [choice], by hand on the clinical steps: a 0.6 s horizon covers the 51 ms latency plus
-delay of the clinical loop and the physio muscle's rise and fall; 20 IPOPT iterations from the
-warm start bound a solve's time (a full solve did no better); the model's velocity, not the
-low-passed measurement (``velocity_gain`` 0); the effort weight only
-regularises; the shifted warm start keeps each coming current at least at the recruitment
-threshold (below it the recruitment is flat and a solve finds no gradient).
+Real time: the wall time of each pulse's whole computation (the observer, the solve, the
+fallback's check) is kept as its solve time and compared with the control period; one longer
+than the period is a missed deadline (the loop here waits for it, a real stimulator
+would not). :meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_median_s``,
+``missed_deadlines`` and ``fallback_solves`` into the run's metrics.
+
+Tuning [choice], by hand on the clinical gait (twin backend; RMS error from the end of the
+first stride; goniometer noise seed 0 unless said), one change at a time from the first
+release's settings (0.6 s horizon, RK4 substeps of 10 ms, 20 IPOPT iterations, effort weight
+1e-5 deg^2/mA^2, the smoothed model's own rollout as the estimate, corrected in the angle):
+
+- estimate: the first release 0.82 deg; the twin observer 0.66 deg (the observer's gains are
+  ``implicit_smc``'s).
+- effort weight, with the first estimate: 1e-7 gave 0.74 deg.
+- fallback, with the observer, 1e-7 and 20 iterations: 1.07 deg without it (one stride at
+  1.9 deg), 0.48 deg with it.
+- iterations per solve from the warm start, with the fallback: 3: 1.04 deg, 5: 0.42 deg, 20:
+  0.48 deg (5 iterations took 43 ms per solve, median, against the 33 ms pulse period).
+- RK4 substeps of at most 40 ms (one per segment at 30 Hz, where the pulses cut every segment
+  below 33 ms): 0.45 deg, the solve's median down to 20 ms. The plan's integration is coarse;
+  the state it starts from is the exact twin's, corrected at every pulse.
+- horizon and effort weight, seeds 0/1/2: 0.6 s, 1e-7: 0.45/0.49/0.48 deg; 0.7 s, 1e-7:
+  0.43/0.42/0.61 deg (seed 2's last stride: the fatigued quadriceps at its ceiling after
+  strides of co-contraction, which a small effort weight does not discourage); 0.8 s, 1e-7:
+  0.43/0.43/0.47 deg at 26-35 ms per solve; 0.7 s, 1e-6: 0.47/0.45/0.45 deg at 25-27 ms, kept
+  (the least spread within the period); 3e-6 (seed 2) 0.49 deg.
+
+The shifted warm start keeps each coming current at least at the recruitment threshold (below
+it the recruitment is flat and a solve finds no gradient). Solve times in this list are IPOPT's
+alone, on this 2-core machine with another run beside it; the run's metrics time the whole
+pulse. The settings' final figures (the fallback then keeping the duals of the plan it keeps,
+the single-shooting check compiled) are those of docs/clinical_control.md.
 
 May use: :mod:`controllers.base`, :mod:`fesmj.errors`, :mod:`fesmj.records`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.plant.params`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal`,
-:mod:`fesmj.sensors`, :mod:`fesmj.loop.records` (the rest state), numpy.
+:mod:`fesmj.sensors`, :mod:`controllers.twin_predictor`, numpy.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
 from controllers.base import Controller, ControlSignals
+from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
-from fesmj.optimal import LoopTiming, MuscleDrive, Segment, ShootingProblem, Smoothing
-from fesmj.optimal import loop_segments
+from fesmj.optimal import (
+  LoopTiming,
+  MuscleDrive,
+  Segment,
+  ShootingProblem,
+  Smoothing,
+  loop_segments,
+)
 from fesmj.records import documented, quantity, validate_fields
 from fesmj.sensors import latency_steps
-from fesmj.stimulator import (STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand,
-                              StimulationMode)
+from fesmj.stimulator import (
+  STIM_MAX_CHARGE_PER_PHASE_UC,
+  RecruitmentShape,
+  StimulationCommand,
+  StimulationMode,
+)
 from fesmj.stimulator.devices import deliverable
 
 __all__ = ["NMPC", "NMPCParams"]
@@ -63,31 +104,30 @@ MIN_PERIOD_S = 1e-3
 
 @documented
 @dataclasses.dataclass(frozen=True)
-class NMPCParams:
-  """The NMPC's settings (module docstring)."""
+class NMPCParams(ObserverParams):
+  """The NMPC's settings (module docstring); the twin observer's gains
+  (:class:`controllers.twin_predictor.ObserverParams`) come first."""
 
   horizon_s: float = quantity(
-      0.6, "s", lo=0.0, lo_open=True,
+      0.7, "s", lo=0.0, lo_open=True,
       source="[choice] the prediction horizon: the clinical loop's 51 ms of latency and delay "
-             "plus the physio muscle's rise and fall (0.2-0.3 s); 0.3 s held 90 deg to 5 deg "
-             "RMS on the clinical steps' first second, 0.6 s to 3.4 deg")
+             "plus the physio muscle's rise and fall (0.2-0.3 s) and more: 0.3 s held 90 deg "
+             "to 5 deg RMS on the clinical steps' first second, 0.6 s to 3.4 deg; 0.6-0.8 s on "
+             "the clinical gait (module docstring, tuning)")
   step_s: float = quantity(
-      0.01, "s", lo=0.0, lo_open=True,
-      source="[choice] the prediction's longest RK4 substep (the muscle's time constants are "
-             "70-100 ms)")
+      0.04, "s", lo=0.0, lo_open=True,
+      source="[choice] the prediction's longest RK4 substep: one per segment at 30 Hz (the "
+             "muscle's time constants are 70-100 ms); 10 ms tracked the gait about as well (0.42 "
+             "against 0.45 deg) in twice the solve time (module docstring, tuning)")
   effort_weight: float = quantity(
-      1e-5, "deg^2/mA^2", lo=0.0,
-      source="[choice] a small quadratic penalty on the currents: it regularises the short "
-             "horizon's problem")
+      1e-6, "deg^2/mA^2", lo=0.0,
+      source="[choice] a small quadratic penalty on the currents: 1e-5 traded tracking for "
+             "current on the clinical gait, 1e-7 let co-contraction fatigue the muscles "
+             "(module docstring, tuning)")
   max_iterations: float = quantity(
-      20, "-", lo=1.0,
-      source="[choice] IPOPT iterations per solve from the warm start (real-time budget)")
-  velocity_gain: float = quantity(
-      0.0, "-", lo=0.0, hi=1.0,
-      source="[choice] how much of the measured velocity replaces the model's at each sample "
-             "(the angle is always replaced). 0: the clinical goniometer's 10 Hz low-passed "
-             "velocity lags; on the clinical loop (twin) trusting the model's velocity gave "
-             "3.6 deg RMS on the steps and 0.8 deg on the gait, the measured one 5.8 and 4.5")
+      5, "-", lo=1.0,
+      source="[choice] IPOPT iterations per solve from the warm start: the real-time budget "
+             "(3 lost the gait, 20 did no better than 5; module docstring, tuning)")
 
   def __post_init__(self):
     validate_fields(self)
@@ -137,6 +177,8 @@ class NMPC(Controller):
       raise InputError("ctrl.period_s", period_s, f">= {MIN_PERIOD_S:g} s for nmpc (one solve "
                        "per sample): a device's pulse period, or e.g. --set ctrl.period_s=0.01")
     self.reference, self.plant_params, self.stim = reference, plant, stim
+    self.predictor = TwinPredictor.observing(plant, stim, float(period_s), params)
+    self.predictor.compile()  # not inside the first pulse's time
     self._setup(params, float(period_s))
     super().__init__(params, allocation, period_s, feedforward)
 
@@ -158,7 +200,6 @@ class NMPC(Controller):
     now, nxt = int(instants[past]), int(instants[past + 1])
     segments = _cut(_split(segments, nxt), now)
     segments = [s for s in segments if s.start < ahead * period_steps]
-    self._next_node = next(j for j, s in enumerate(segments) if s.start == nxt - now)
     self._past = past
     self._n_commands = past + ahead
     ceiling = min(stim.max_current_ma, STIM_MAX_CHARGE_PER_PHASE_UC * 1e3 / stim.pulse_width_us)
@@ -187,49 +228,57 @@ class NMPC(Controller):
                            acceptable_tol=1e-4, acceptable_iter=2))
 
   def _reset(self) -> None:
-    from fesmj.loop.records import KneeState  # the rest state the runs start from
-    self._x = np.array(KneeState().as_vector())
+    self.predictor.reset()
     self._sent = np.zeros((self._past, 2))  # the last commands, oldest first
     self._plan = np.full((self._n_commands, 2), self._guess_ma)
     self._multipliers = None
     self.solve_times_s: list[float] = []
     self.unconverged = 0
+    self.fallbacks = 0
 
   def _control(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
     raise NotImplementedError  # __call__ allocates both currents itself
 
   def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
-    p = self.params
-    x = self._x.copy()
-    x[4] = angle_rad
-    x[5] += p.velocity_gain * (velocity_rad_s - x[5])
+    # The time a pulse's command takes is all of this call: observer, solve, fallback check.
+    started = time.perf_counter()
+    # The solve's initial state: the twin observer's (module docstring, estimation).
+    self.predictor.observe(time_s, angle_rad, velocity_rad_s)
+    x = self.predictor.x.copy()
     # The shifted plan, each coming current at least at the recruitment threshold: the last
     # commands of a horizon barely act and fall to 0, where the flat recruitment would hold
     # them (and, shifted, every later solve) with no gradient.
     ahead = np.maximum(np.vstack([self._plan[self._past + 1:], self._plan[-1:]]),
                        self._threshold_ma)
-    guess = np.vstack([self._sent, ahead])
+    guess = np.clip(np.vstack([self._sent, ahead]), 0.0, self._ceiling)
     ref = np.array([math.degrees(self.reference(time_s + t)[0])
                     for t in self.problem.node_time_s])
     solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
-    self._multipliers = self.problem.last_multipliers
-    self.solve_times_s.append(solution.solve_s)
     self.unconverged += not solution.success
-    i_q, i_h = (deliverable(float(v), self._ceiling, self._grid)[0]
-                for v in solution.currents_ma[self._past])
     plan = solution.currents_ma.copy()
+    # Keep the warm start where the solve predicts worse, or nothing finite (module docstring);
+    # its duals then stay those of the plan kept.
+    if not self.problem.objective(x, plan, ref) <= self.problem.objective(x, guess, ref):
+      plan = guess
+      self.fallbacks += 1
+    else:
+      self._multipliers = self.problem.last_multipliers
+    i_q, i_h = (deliverable(float(v), self._ceiling, self._grid)[0] for v in plan[self._past])
     plan[self._past] = (i_q, i_h)
-    self._x = self.problem.simulate(x, plan)[self._next_node]
+    self.predictor.send(time_s, i_q, i_h)
     self._plan = plan
     self._sent = np.vstack([self._sent[1:], [[i_q, i_h]]])
     self.signals = ControlSignals(s=math.nan, u=(i_q - i_h) / self.stim.max_current_ma)
+    self.solve_times_s.append(time.perf_counter() - started)
     return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
                               pulse_width_us=self.stim.pulse_width_us)
 
   def metrics(self) -> dict:
-    """The real-time figures of the run: each solve's wall time against the period."""
+    """The real-time figures of the run: each solve's wall time against the period, the
+    solves IPOPT did not converge in its iterations and those whose plan was not kept."""
     t = np.array(self.solve_times_s)
     return dict(solve_time_max_s=float(t.max()) if len(t) else 0.0,
                 solve_time_median_s=float(np.median(t)) if len(t) else 0.0,
                 missed_deadlines=int(np.sum(t > self.period_s)), solves=int(len(t)),
-                unconverged_solves=int(self.unconverged), control_period_s=self.period_s)
+                unconverged_solves=int(self.unconverged), fallback_solves=int(self.fallbacks),
+                control_period_s=self.period_s)

@@ -22,22 +22,24 @@ is integrated with the classical RK4 step of :func:`fesmj.twin.kernel.rk4_step`,
 numba (the compiled loop's own :mod:`fesmj.loop.fast_kernel`).
 
 May use: :mod:`fesmj.layouts`, :mod:`fesmj.loop.fast_kernel`, :mod:`fesmj.plant.params`,
-:mod:`fesmj.stimulator`, :mod:`fesmj.jit`, numpy.
+:mod:`fesmj.stimulator`, :mod:`fesmj.jit`, :mod:`fesmj.records`, numpy.
 """
 
 # ruff: noqa: F821 - recruited_fraction, rk4_step and rhs are bound when compiled (_compiled_roll)
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from fesmj.layouts import pack_plant
 from fesmj.plant.params import PlantParams
+from fesmj.records import documented, quantity, validate_fields
 from fesmj.stimulator import StimulationMode, StimulationParams
 from fesmj.stimulator.devices import deliverable
 
-__all__ = ["TwinPredictor", "MODEL_STEP_S"]
+__all__ = ["TwinPredictor", "ObserverParams", "MODEL_STEP_S"]
 
 #: [choice] the predictor's RK4 step (s): the MJCF's physics step, so that the twin the
 #: controller integrates is stepped as the plant is (the open-loop predictor then follows the
@@ -87,6 +89,30 @@ def roll(x0, t0, t1, h, times, cur_q, cur_h, delay_q, delay_h, pw, pulse_train, 
 
 
 _COMPILED = []
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class ObserverParams:
+  """The twin observer's gains (:meth:`TwinPredictor.observe`), shared by the controllers that
+  keep a twin (``implicit_smc``, ``ilc``, ``nmpc``): ``ctrl.observer_gain`` etc."""
+
+  observer_gain: float = quantity(
+      0.3, "-", lo=0.0, hi=1.0,
+      source="[choice] the share of the measured angle's residual fed into the twin's angle at "
+             "each sample: the residual decays over a few samples, the goniometer's 0.2 deg "
+             "noise reaches the twin at 0.3 of its size")
+  velocity_gain_per_s: float = quantity(
+      3.0, "1/s", lo=0.0,
+      source="[choice] the residual's gain on the twin's velocity (a second-order observer, "
+             "its pole pair well inside the unit circle at 30 Hz with observer_gain)")
+  measurement_age_s: float = quantity(
+      0.007, "s", lo=0.0, hi=1.0,
+      source="[choice] the measured angle's age: the goniometer's 2 ms latency and half its "
+             "10 ms sample period (fesmj.sensors.SENSOR_PROFILES)")
+
+  def __post_init__(self):
+    validate_fields(self)
 
 
 def _compiled_roll():
@@ -142,6 +168,21 @@ class TwinPredictor:
     self.history = max(2, int(math.ceil(max(self.delay_q, self.delay_h) / self.period_s)) + 2)
     self._roll = _compiled_roll()
     self.reset()
+
+  @classmethod
+  def observing(cls, plant: PlantParams, stim: StimulationParams, period_s: float,
+                gains: ObserverParams) -> "TwinPredictor":
+    """The predictor with a controller's observer gains (:class:`ObserverParams`)."""
+    return cls(plant, stim, period_s, observer_gain=gains.observer_gain,
+               velocity_gain_per_s=gains.velocity_gain_per_s,
+               measurement_age_s=gains.measurement_age_s)
+
+  def compile(self) -> None:
+    """Compiles the rollout now (numba compiles a function at its first call): a controller
+    that times its pulses calls this before the run, so that no pulse pays for it."""
+    out = np.empty(8)
+    self._roll(np.zeros(8), 0.0, MODEL_STEP_S, MODEL_STEP_S, np.zeros(1), np.zeros(1),
+               np.zeros(1), self.delay_q, self.delay_h, self.pw, *self.stim_args, self.p, out)
 
   def reset(self) -> None:
     self.x = None

@@ -122,6 +122,10 @@ def compare_config(config: RunConfig, *, adaptive: bool = True) -> Comparison:
     key, value = config.controller.overrides[0]
     raise InputError(f"ctrl.{key}", value, "no ctrl.* key: fesmj compare runs open loop, with "
                      "no controller (fesmj run takes ctrl.*)")
+  if config.model is not None:
+    key, value = config.model_setting()
+    raise InputError(key, value, "no model.* setting: fesmj compare runs open loop, with no "
+                     "controller or model of it (fesmj run takes model.*)")
   if not config.sensor.ideal:
     raise InputError("sensor.kind", config.sensor.kind.value, "ideal: fesmj compare runs open "
                      "loop, nothing reads a sensor (fesmj run takes sensor.*)")

@@ -12,7 +12,11 @@ config.json`` reproduces the run bit for bit (tested).
 
 The loop's profile (``--profile``, :mod:`fesmj.profiles`) is a set of dotted settings applied
 before the user's; the sensor (``sensor.*``, :class:`fesmj.sensors.SensorParams`) and its noise
-seed are part of the record.
+seed are part of the record. ``model.*`` settings (plant fields, e.g.
+``model.quadriceps.max_force_n``) give the controller a model of the knee that differs from
+the plant it drives (:attr:`RunConfig.model`): a model-based controller's twin, or an
+inverse-model feedforward, then works on the plant's parameters with those changed, as on a
+patient whose parameters were identified, not known.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.sensors`, :mod:`fesmj.profiles`, :mod:`fesmj.presets`.
@@ -30,7 +34,7 @@ __all__ = ["parse_override_args", "split_overrides", "RunConfig", "ControllerSpe
            "ScenarioSpec", "SolverOptions", "SECTIONS"]
 
 #: The ``--set`` sections that are not plant fields.
-SECTIONS = ("stim", "scenario", "ctrl", "sensor")
+SECTIONS = ("stim", "scenario", "ctrl", "sensor", "model")
 
 
 def parse_override_args(items: list[str] | tuple[str, ...]) -> dict[str, str]:
@@ -127,6 +131,9 @@ class RunConfig:
   profile: str | None = None  # the loop profile whose settings came before ``overrides``
   preset_file: str | None = None  # ``--preset FILE``: its absolute path (``preset`` its base)
   preset_sha256: str | None = None  # and its digest when the run was configured
+  #: PlantParams the controller's model uses: the plant's with the ``model.*`` settings (None:
+  #: no such setting, the controller's model is the plant).
+  model: Any = None
 
   def __post_init__(self):
     if self.sensor is None:
@@ -142,7 +149,8 @@ class RunConfig:
             solver: SolverOptions = SolverOptions(), profile: str | None = None,
             seed: int = 0) -> "RunConfig":
     """The configuration of dotted overrides (``--set``) split by section once: plant fields,
-    ``stim.*``, ``scenario.*``, ``ctrl.*``, ``sensor.*``; a ``preset``'s settings come first,
+    ``stim.*``, ``scenario.*``, ``ctrl.*``, ``sensor.*``, ``model.*`` (plant fields of the
+    controller's model, :attr:`model`); a ``preset``'s settings come first,
     then a ``profile``'s. ``preset`` None: the profile's preset, else ``paper``.
     The plant, the stimulator and the sensor are resolved and validated here; the controller
     and scenario settings when they are built."""
@@ -158,7 +166,7 @@ class RunConfig:
     if preset_file is not None:
       preset = preset_settings.pop(_BASE)
     merged = {**preset_settings, **profile_overrides(profile), **dict(overrides or {})}
-    plant_over, stim_over, scen_over, ctrl_over, sensor_over = split_overrides(
+    plant_over, stim_over, scen_over, ctrl_over, sensor_over, model_over = split_overrides(
         merged, sections=SECTIONS)
     digest = None
     if reference_csv is not None:
@@ -171,14 +179,28 @@ class RunConfig:
         raise InputError("--reference", str(reference_csv),
                          f"a readable CSV file ({err.strerror})") from None
       reference_csv = str(path.resolve())
-    return cls(preset=preset, plant=plant_params(preset, plant_over),
+    plant = plant_params(preset, plant_over)
+    model = None
+    if model_over:
+      try:
+        model = plant.with_overrides(model_over)
+      except InputError as err:  # name the model.* key, not the plant field it would set
+        raise InputError(f"model.{err.field}" if not str(err.field).startswith("model.")
+                         else err.field, err.value, err.allowed) from None
+    return cls(preset=preset, plant=plant,
                stimulation=StimulationParams().with_overrides(stim_over),
                controller=ControllerSpec(controller, _pairs(ctrl_over)),
                scenario=ScenarioSpec(scenario, _pairs(scen_over), reference_csv, duration_s,
                                      digest),
                solver=solver, overrides=_pairs(overrides),
                sensor=SensorParams().with_overrides(sensor_over), seed=seed, profile=profile,
-               preset_file=preset_file, preset_sha256=preset_sha256)
+               preset_file=preset_file, preset_sha256=preset_sha256, model=model)
+
+  def model_setting(self) -> tuple[str, str]:
+    """The first ``model.*`` setting (key, value) to name in an error: the user's, else a
+    placeholder for one that came with a profile."""
+    return next(((k, v) for k, v in self.overrides if k.startswith("model.")),
+                ("model.*", "(a profile's setting)"))
 
   @property
   def plant_overrides(self) -> dict[str, str]:
@@ -206,7 +228,8 @@ class RunConfig:
                 solver=dataclasses.asdict(self.solver), overrides=dict(self.overrides),
                 sensor=plain(self.sensor), seed=self.seed, profile=self.profile,
                 **({} if self.preset_file is None else dict(
-                    preset_file=self.preset_file, preset_sha256=self.preset_sha256)))
+                    preset_file=self.preset_file, preset_sha256=self.preset_sha256)),
+                **({} if self.model is None else dict(model=plain(self.model))))
 
   @classmethod
   def from_json(cls, data: Mapping[str, Any]) -> "RunConfig":
@@ -231,7 +254,9 @@ class RunConfig:
                  overrides=_pairs(data["overrides"], "run.overrides"),
                  sensor=from_plain(SensorParams(), data.get("sensor", {})),
                  seed=data.get("seed", 0), profile=data.get("profile"),
-                 preset_file=data.get("preset_file"), preset_sha256=data.get("preset_sha256"))
+                 preset_file=data.get("preset_file"), preset_sha256=data.get("preset_sha256"),
+                 model=(None if data.get("model") is None
+                        else from_plain(PlantParams(), data["model"])))
     except (KeyError, TypeError, AttributeError) as err:
       raise InputError("config.json run", type(err).__name__ + f" {err}",
                        "the 'run' entry fesmj run --out wrote") from None

@@ -197,6 +197,9 @@ def load_preset_file(path: str) -> tuple[Preset, str]:
             and entry["source"].strip()):
       raise InputError(f"{path} settings.{key}", entry, "an object {\"value\": VALUE, "
                        "\"source\": TEXT} (every setting says where it comes from)")
+    if str(key).startswith("model."):
+      raise InputError(f"{path} settings.{key}", entry["value"], "a setting of the knee: "
+                       "model.* is a run's model of it for its controller (fesmj run --set)")
     rows.append((str(key), str(entry["value"]), entry["source"]))
   preset = Preset(name=content["base"], body=PRESETS[content["base"]].body,
                   description=f"{Path(path).name}: {content.get('description', '')}",

@@ -10,8 +10,8 @@ can still be changed (``--profile clinical --set stim.frequency_hz=20``).
   command per pulse, its 20 ms command latency, 2 mA steps), an electrogoniometer with a
   low-pass velocity estimate, and the electromechanical delay of FES-evoked quadriceps, on the
   physiological knee (``--preset physio``, :mod:`fesmj.presets`: fatigue, passive moment)
-  unless ``--preset`` says otherwise. ``fesmj run`` under it uses ``implicit_smc`` (``ilc``,
-  the same law with stride learning, on the cyclic ``gait``) unless ``--controller`` says
+  unless ``--preset`` says otherwise. ``fesmj run`` under it uses ``implicit_smc`` (``nmpc``,
+  the NMPC on the twin re-solved at every pulse, on the ``gait``) unless ``--controller`` says
   otherwise: the best feedback controllers fesmj has for that loop (docs/clinical_control.md);
   without a profile (or with ``ideal``) the default stays ``hosm``.
 
@@ -74,10 +74,10 @@ PROFILES: dict[str, Profile] = {
             ("hamstrings.electromechanical_delay_s", "0.031",
              "[choice] the quadriceps' value: no FES-evoked hamstrings figure found"),
         ),
-        preset="physio", controller="implicit_smc", scenario_controllers=(("gait", "ilc"),),
+        preset="physio", controller="implicit_smc", scenario_controllers=(("gait", "nmpc"),),
         note="It runs the physiological knee (--preset physio: measured moment arm, fitted "
              "muscle timing, fatigue, passive moment) unless --preset says otherwise, and fesmj "
-             "run uses the implicit_smc controller (ilc on the gait: the best feedback laws for "
+             "run uses the implicit_smc controller (nmpc on the gait: the best feedback laws for "
              "this loop, docs/clinical_control.md) unless --controller says otherwise."),
 }
 

@@ -36,7 +36,8 @@ from fesmj.scenarios.tracking import DEFAULT_SCENARIO, GAIT_KEYS, TrackingScenar
 from fesmj.stimulator import StimulationParams
 
 __all__ = ["TrackingRun", "PreparedRun", "run_tracking", "run_config_tracking",
-           "prepare_tracking", "prepare_run", "make_run_controller", "loop_metrics"]
+           "prepare_tracking", "prepare_run", "make_run_controller", "uses_plant_model",
+           "loop_metrics"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -231,7 +232,15 @@ def prepare_run(config: RunConfig) -> PreparedRun:
                and "period_s" not in dict(scen.controller_overrides))
   if on_pulses:  # one command per pulse: the controller's period is the device's
     ctrl_over = {**ctrl_over, "period_s": 1.0 / stim.frequency_hz}
-  ctrl = make_run_controller(controller, ctrl_over, scen, stim, plant.params)
+  # The controller's model of the knee: the plant's, or the plant's with model.* changed.
+  model = plant.params if config.model is None else config.model
+  ctrl = make_run_controller(controller, ctrl_over, scen, stim, model)
+  if config.model is not None and not uses_plant_model(ctrl):
+    key, value = config.model_setting()
+    with_model = ", ".join(n for n, c in controllers.CONTROLLERS.items()
+                           if getattr(c, "needs_model", False))
+    raise InputError(key, value, f"no model.* setting with {controller}: it has no model of the "
+                     f"knee (model.* is for {with_model}, or ctrl.feedforward=inverse_model)")
   control_steps = (None if on_pulses else
                    period_to_steps(ctrl.period_s, plant.timestep_s, "ctrl.period_s"))
   if not isinstance(backend, Backend) and backend not in {b.value for b in Backend}:
@@ -250,6 +259,13 @@ def _check_reference_unchanged(path: str, sha256: str) -> None:
   if hashlib.sha256(data).hexdigest() != sha256:
     raise InputError("reference_csv", path, f"the CSV the run was configured with (sha256 "
                      f"{sha256[:12]}...): the file has changed since")
+
+
+def uses_plant_model(ctrl: controllers.Controller) -> bool:
+  """Whether a controller works on a model of the knee (a twin, an inverse model): what
+  ``model.*`` settings change."""
+  return bool(getattr(type(ctrl), "needs_model", False)
+              or getattr(ctrl, "feedforward", None) is not None)
 
 
 def make_run_controller(name: str, ctrl_overrides: Mapping[str, Any], scenario: TrackingScenario,

@@ -19,21 +19,27 @@ Every controller runs ``steps`` and ``gait`` on the MuJoCo knee (1e-4 s RK4) in 
 - ``clinical``: ``--profile clinical`` as it stands, on the physio knee (``--preset physio``).
 
 Controllers: ``hosm`` (the paper's law as printed), ``super_twisting``, ``smc``, ``pid``,
-``implicit_smc`` (:mod:`controllers.discrete_smc`) and, on ``gait`` only (it learns across
-strides), ``ilc`` (:mod:`controllers.ilc`). In the ideal loop the earlier four keep their
-defaults; in both clinical loops they take the gains docs/loop.md's search chose for the
-clinical profile (docs/data/loop_study.json), their best there. ``implicit_smc`` and ``ilc``
-keep their defaults everywhere, except that in the ideal loop they sample every 2 ms
-(``ctrl.period_s=0.002``, a choice: at the paper's 1e-4 s the predictor's rollouts would cost
-20x more for a loop they are not made for).
+``implicit_smc`` (:mod:`controllers.discrete_smc`), on ``gait`` only (it learns across
+strides) ``ilc`` (:mod:`controllers.ilc`), and in the clinical loops ``nmpc``
+(:mod:`controllers.nmpc`, one solve per pulse; its solve times are kept with its metrics). In
+the ideal loop the earlier four keep their defaults; in both clinical loops they take the gains
+docs/loop.md's search chose for the clinical profile (docs/data/loop_study.json), their best
+there. ``implicit_smc``, ``ilc`` and ``nmpc`` keep their defaults everywhere, except that in
+the ideal loop the first two sample every 2 ms (``ctrl.period_s=0.002``, a choice: at the
+paper's 1e-4 s the predictor's rollouts would cost 20x more for a loop they are not made
+for).
 
 Each run's metrics: RMS error (gait: from the end of the first stride), the worst settle time
 and the number of steps that never settle, the worst hold RMS error, whether the step bar is
-met, the peak current (the larger muscle's), the delivered charge of both muscles, and, where
-``fesmj optimal`` exists (issue 13, item 2, built in parallel), the ratio of the RMS error to
-the optimum replayed on the exact model (``fesmj optimal SCENARIO [--profile clinical]
---json``, its ``rms_error_deg``). The open-loop limit of the physio hamstrings (fully recruited
-from rest at 90 deg on the twin) is also recorded: the steps' 130 deg target lies beyond it.
+met, the peak current (the larger muscle's), the delivered charge of both muscles, an NMPC's
+solve times, and, after ``--limits-from``, the ratio of the RMS error to the optimum replayed
+on the exact model. The open-loop limit of the physio hamstrings (fully recruited from rest at
+90 deg on the twin) is also recorded: the steps' 130 deg target lies beyond it.
+
+A model mismatch (:data:`MISMATCH`): the model-based controllers (``implicit_smc``, ``ilc``,
+``nmpc``) run the clinical gait again with their model's muscle strengths off the plant's
+(``--set model.quadriceps.max_force_n=...``, :attr:`fesmj.config.RunConfig.model`): what their
+results owe to knowing the plant exactly.
 
 Writes FILE (default docs/data/clinical_control.json) and the figure (default
 docs/figures/clinical_control.png); ``python scripts/docs_pages.py --write`` renders the page.
@@ -42,10 +48,8 @@ docs/figures/clinical_control.png); ``python scripts/docs_pages.py --write`` ren
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -54,17 +58,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # _docs_data
 from _docs_data import DATA, ROOT, machine, write_data
 
 OLD = ("hosm", "super_twisting", "smc", "pid")
-NEW = ("implicit_smc", "ilc")
+NEW = ("implicit_smc", "ilc", "nmpc")
 SCENARIOS = ("steps", "gait")
 #: (name, label, profile, preset)
 LOOPS = (("ideal", "ideal (paper knee)", None, None),
          ("clinical_paper", "clinical loop, paper knee", "clinical", "paper"),
          ("clinical", "clinical (physio knee)", "clinical", None))
 IDEAL_PERIOD_S = "0.002"  # [choice] the predictive laws' sample period in the ideal loop
+#: Issue 13's bar on the clinical gait: RMS error within this factor of the physical limit.
+LIMIT_BAR = 1.5
 
 
-def controllers_for(scenario: str) -> tuple[str, ...]:
-  return OLD + (NEW if scenario == "gait" else NEW[:1])
+def controllers_for(scenario: str, loop: str) -> tuple[str, ...]:
+  """Every controller but ``ilc`` off the gait (it learns across strides) and ``nmpc`` in the
+  ideal loop (one solve per 2 ms sample over a 0.7 s horizon: 350 pulses' currents a solve)."""
+  new = [c for c in NEW if (c != "ilc" or scenario == "gait") and (c != "nmpc" or loop != "ideal")]
+  return OLD + tuple(new)
 
 
 def loop_gains() -> dict:
@@ -90,6 +99,11 @@ def summarise(metrics: dict) -> dict:
              peak_current_ma=max(metrics["max_current_ma"].values()),
              charge_mc=sum(metrics["charge_mc"].values()),
              clipped_commands=metrics["clipped_commands"], wall_s=metrics["wall_s"])
+  for key in ("solve_time_median_s", "solve_time_max_s", "missed_deadlines", "solves",
+              "unconverged_solves", "fallback_solves",
+              "control_period_s"):  # an NMPC's real-time figures
+    if key in metrics:
+      row[key] = metrics[key]
   if settle:
     row.update(worst_settle_s=max(settled) if settled else None,
                never_settled=len(settle) - len(settled), steps=len(settle),
@@ -97,19 +111,6 @@ def summarise(metrics: dict) -> dict:
                meets_step_bar=(len(settled) == len(settle) and max(settled) <= BAR_SETTLE_S
                                and max(holds) <= BAR_HOLD_RMS_DEG))
   return row
-
-
-def optimal_rms(scenario: str, profile: str | None, preset: str | None) -> float | None:
-  """``fesmj optimal``'s replayed RMS error, or None where the verb does not exist here."""
-  if importlib.util.find_spec("fesmj.optimal") is None:
-    return None
-  cmd = [sys.executable, "-m", "fesmj", "optimal", scenario, "--json"]
-  cmd += ["--profile", profile] if profile else []
-  cmd += ["--preset", preset] if preset else []
-  done = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
-  if done.returncode != 0:
-    return None
-  return float(json.loads(done.stdout.strip().splitlines()[-1])["rms_error_deg"])
 
 
 def add_limits(results: dict, study: dict) -> None:
@@ -142,6 +143,55 @@ def hamstrings_limit_deg() -> dict:
           for t in (0.5, 1.0, 2.0, 3.0)}
 
 
+#: The controller's model off the plant [choice]: (label, quadriceps F0 factor, hamstrings F0
+#: factor). 15 %, in opposite directions so that the model's balance of the two muscles is
+#: wrong too: a mismatch of the size an identification from a short recording could leave, not
+#: a measured figure.
+MISMATCH = (("model: quadriceps F0 -15 %, hamstrings F0 +15 %", 0.85, 1.15),
+            ("model: quadriceps F0 +15 %, hamstrings F0 -15 %", 1.15, 0.85))
+MODEL_BASED = ("implicit_smc", "ilc", "nmpc")
+
+
+def run_mismatch() -> list[dict]:
+  """The model-based controllers on the clinical gait (physio knee, MuJoCo) with their model's
+  muscle strengths off the plant's (``model.*``, :data:`MISMATCH`)."""
+  from fesmj.config import RunConfig
+  from fesmj.tracking import run_tracking
+  plant = RunConfig.parse({}, preset=None, controller="pid", scenario="gait",
+                          profile="clinical").plant
+  rows = []
+  for label, fq, fh in MISMATCH:
+    over = {"model.quadriceps.max_force_n": repr(fq * plant.quadriceps.max_force_n),
+            "model.hamstrings.max_force_n": repr(fh * plant.hamstrings.max_force_n)}
+    for controller in MODEL_BASED:
+      run = run_tracking("gait", controller=controller, profile="clinical", overrides=over)
+      rows.append(dict(label=label, controller=controller, overrides=over,
+                       metrics=summarise(run.metrics)))
+      print(f"mismatch {label}: {controller:13s} RMS {run.metrics['rms_error_deg']:.2f} deg",
+            flush=True)
+  return rows
+
+
+def mismatch_table(results: dict) -> str:
+  """RMS error of each model-based controller on the clinical gait, with its model exact and
+  with each :data:`MISMATCH`."""
+  rows = results.get("mismatch", [])
+  if not rows:
+    return "(not run: --quick)"
+  labels = list(dict.fromkeys(r["label"] for r in rows))
+  lines = ["| controller | model exact | " + " | ".join(labels) + " |",
+           "|" + "---|" * (2 + len(labels))]
+  for controller in MODEL_BASED:
+    exact = _run(results, "clinical", "gait", controller)
+    cells = [f"`{controller}`", f"{exact['rms_error_deg']:.2f}°" if exact else "n/a"]
+    for label in labels:
+      m = next((r["metrics"] for r in rows if r["label"] == label
+                and r["controller"] == controller), None)
+      cells.append(f"{m['rms_error_deg']:.2f}°" if m else "n/a")
+    lines.append("| " + " | ".join(cells) + " |")
+  return "\n".join(lines)
+
+
 def run_all(quick: bool) -> tuple[dict, dict]:
   from fesmj.tracking import run_tracking
   gains = loop_gains()
@@ -149,7 +199,7 @@ def run_all(quick: bool) -> tuple[dict, dict]:
   loops = LOOPS[1:] if quick else LOOPS
   for loop, label, profile, preset in loops:
     for scenario in SCENARIOS:
-      for controller in controllers_for(scenario):
+      for controller in controllers_for(scenario, loop):
         if quick and controller not in ("pid", "implicit_smc"):
           continue
         over = overrides_for(loop, controller, gains)
@@ -172,14 +222,12 @@ def run_all(quick: bool) -> tuple[dict, dict]:
               + (entry.get("failed") or f"RMS {entry['metrics']['rms_error_deg']:.2f} deg"),
               flush=True)
         runs.append(entry)
-  optimal = {f"{loop}|{scenario}": optimal_rms(scenario, profile, preset)
-             for loop, _, profile, preset in loops for scenario in SCENARIOS}
-  for entry in runs:
-    best = optimal.get(f"{entry['loop']}|{entry['scenario']}")
-    if best and "metrics" in entry:
-      entry["metrics"]["ratio_to_limit"] = entry["metrics"]["rms_error_deg"] / best
+  # The limits are the optimal study's (--limits-from), not solved here: one fesmj optimal per
+  # loop and scenario would take longer than every run above together.
+  optimal = {f"{loop}|{scenario}": None for loop, _, _, _ in loops for scenario in SCENARIOS}
   return dict(loops=[dict(name=n, label=lab, profile=p, preset=s) for n, lab, p, s in loops],
-              runs=runs, optimal_rms_deg=optimal, optimal_available=any(optimal.values()),
+              runs=runs, optimal_rms_deg=optimal, optimal_available=False,
+              mismatch=[] if quick else run_mismatch(),
               hamstrings_limit_deg=hamstrings_limit_deg(), gains_clinical=gains,
               ideal_period_s=float(IDEAL_PERIOD_S), quick=quick), series
 
@@ -270,8 +318,8 @@ def findings(results: dict) -> str:
                  f"{'meets' if m['meets_step_bar'] else 'misses'} the step bar "
                  f"({_steps_text(m)}); gait {g['rms_error_deg']:.2f}° RMS")
   if not results["optimal_available"]:
-    lines.append("- ratio to the physical limit: not measured (no `fesmj optimal` in this "
-                 "build)")
+    lines.append("- ratio to the physical limit: not measured (the limits come from the "
+                 "optimal study: --limits-from docs/data/optimal.json)")
   else:
     for scenario in SCENARIOS:
       limit = results["optimal_rms_deg"].get(f"clinical|{scenario}")
@@ -283,6 +331,20 @@ def findings(results: dict) -> str:
                         for r in rows)
       lines.append(f"- `{scenario}`, clinical (physio knee): the physical limit (`fesmj "
                    f"optimal`, replayed) is {limit:.2f}° RMS; over it: {cells}")
+      if scenario == "gait" and rows:
+        top = min(rows, key=lambda r: r["metrics"]["ratio_to_limit"])
+        m = top["metrics"]
+        verdict = "within" if m["ratio_to_limit"] <= LIMIT_BAR else "not within"
+        lines.append(f"- `gait`, clinical (physio knee): the best, `{top['controller']}` "
+                     f"({m['rms_error_deg']:.2f}° RMS), is {verdict} {LIMIT_BAR:g}× of the "
+                     f"limit ({m['rms_error_deg']:.2f}° against {LIMIT_BAR * limit:.2f}°)")
+      nmpc = next((r["metrics"] for r in rows if r["controller"] == "nmpc"), None)
+      if nmpc and "solve_time_median_s" in nmpc:
+        lines.append(f"- `{scenario}`, clinical (physio knee): `nmpc` solves in "
+                     f"{1e3 * nmpc['solve_time_median_s']:.0f} ms (median), "
+                     f"{1e3 * nmpc['solve_time_max_s']:.0f} ms at most, against the "
+                     f"{1e3 * nmpc['control_period_s']:.1f} ms pulse period: "
+                     f"{nmpc['missed_deadlines']} of {nmpc['solves']} deadlines missed")
   return "\n".join(lines)
 
 
@@ -292,7 +354,7 @@ def figure(series: dict, path: Path) -> None:
   import matplotlib.pyplot as plt
   fig, axes = plt.subplots(2, 1, figsize=(9, 6.5))
   for ax, scenario in zip(axes, SCENARIOS):
-    shown = [c for c in ("hosm", "pid", "implicit_smc", "ilc") if (scenario, c) in series]
+    shown = [c for c in ("hosm", "pid", "implicit_smc", "ilc", "nmpc") if (scenario, c) in series]
     if not shown:
       continue
     ref = series[(scenario, shown[0])]

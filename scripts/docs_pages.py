@@ -413,6 +413,11 @@ def _clinical_gait_table(data):
   return _script("clinical_control").table(data["results"], "gait")
 
 
+@renderer("scripts/clinical_control.py", "mismatch_table")
+def _clinical_mismatch_table(data):
+  return _script("clinical_control").mismatch_table(data["results"])
+
+
 @renderer("scripts/clinical_control.py", "machine", table=False)
 def _clinical_machine(data):
   return _machine(data)

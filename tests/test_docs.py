@@ -222,10 +222,9 @@ NOT_RESULTS = {
         "at 30 Hz with its 20 ms command latency",     # the clinical profile (inputs)
         "the 31 ms electromechanical delay",
         "The 130° target",                             # the steps' reference (the task)
-        "the issue's\n  1.5× of it",                   # issue 13's bar
         "ideal loop commands every 10 ms, the runs here every 2 ms",  # the loops' periods
         "(1e-4 s RK4)",                                # the physics step
-        "(in the ideal loop they sample every 2 ms)",  # the script's choice (an input)
+        "(in the ideal loop the first two sample every 2 ms;",  # the script's choice (an input)
         "every step settled within 1.5 s and every hold's RMS error at most 1°",  # the bar
         "from a pulse period to 100 ms",               # the horizons tried (inputs)
     ],

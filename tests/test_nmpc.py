@@ -3,13 +3,12 @@ figures in the run's metrics."""
 
 import math
 
+import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
-
-import controllers  # noqa: E402
-from fesmj.config import RunConfig  # noqa: E402
-from fesmj.errors import InputError  # noqa: E402
+import controllers
+from fesmj.config import RunConfig
+from fesmj.errors import InputError
 
 
 class Constant:
@@ -23,9 +22,12 @@ class Constant:
 
 
 def _nmpc(ref_deg, **over):
+  # Known answers are the law's optimum: solved to convergence (not the run default's 5
+  # iterations), with an effort weight that makes the rest's answer "no current" clear.
   config = RunConfig.parse({}, preset="paper", controller="hosm", scenario="steps")
   plant = config.load_plant().params
-  settings = {"period_s": "0.02", "horizon_s": "0.2", "step_s": "0.02", **over}
+  settings = {"period_s": "0.02", "horizon_s": "0.2", "step_s": "0.02", "max_iterations": "50",
+              "effort_weight": "1e-5", **over}
   return controllers.make_controller("nmpc", settings, stim=config.stimulation,
                                      reference=Constant(ref_deg), plant=plant)
 
@@ -102,3 +104,78 @@ def test_a_scenarios_co_contraction_setting_does_not_reach_nmpc_but_a_users_is_r
   with pytest.raises(InputError, match="ctrl.xi_q"):
     make_run_controller("nmpc", {"period_s": "0.02", "xi_q": "0"}, onoff, config.stimulation,
                         plant)
+
+
+def test_nmpc_starts_each_solve_from_the_twin_observer_fed_what_it_sent():
+  # The state a solve starts from is the twin observer's (controllers.twin_predictor), driven
+  # by the commands the NMPC sent and corrected by the measured angles: replayed here on a
+  # second observer with the same (distinct) gains, the states agree exactly.
+  from controllers.twin_predictor import TwinPredictor
+  gains = dict(observer_gain="0.45", velocity_gain_per_s="2.5", measurement_age_s="0.004")
+  ctrl = _nmpc(100.0, **gains)
+  starts = []
+  solve = ctrl.problem.solve
+
+  def spy(x0, *args, **kwargs):
+    starts.append(np.array(x0, dtype=float))
+    return solve(x0, *args, **kwargs)
+
+  ctrl.problem.solve = spy
+  config = RunConfig.parse({}, preset="paper", controller="hosm", scenario="steps")
+  twin = TwinPredictor(config.load_plant().params, config.stimulation, 0.02, observer_gain=0.45,
+                       velocity_gain_per_s=2.5, measurement_age_s=0.004)
+  measured = [(math.pi / 2, 0.0), (math.pi / 2 + 0.01, 0.3), (math.pi / 2 + 0.03, 0.2)]
+  for k, (angle, rate) in enumerate(measured):
+    cmd = ctrl(0.02 * k, angle, rate, math.radians(100.0), 0.0)
+    twin.observe(0.02 * k, angle, rate)
+    np.testing.assert_array_equal(starts[-1], twin.x)
+    twin.send(0.02 * k, cmd.current_q_ma, cmd.current_h_ma)
+  assert starts[1][4] != starts[0][4]  # the measurement moved the twin
+  assert [row[1:] for row in ctrl.predictor.sent] == [row[1:] for row in twin.sent]
+
+
+def test_nmpc_keeps_its_warm_start_where_a_solve_ends_worse():
+  # A solve stopped at its iteration limit can end worse than its warm start (the last plan
+  # shifted): then the plan is kept and counted. Here a solve is made to return no current at
+  # all for a reference 20 deg above the knee, which the shifted plan tracks far better.
+  import dataclasses
+  ctrl = _nmpc(110.0)
+  ctrl(0.0, math.pi / 2, 0.0, math.radians(110.0), 0.0)
+  assert ctrl.metrics()["fallback_solves"] == 0  # a converged solve beats its first guess
+  shifted = ctrl._plan[ctrl._past + 1].copy()
+  solve = ctrl.problem.solve
+
+  def no_current(*args, **kwargs):
+    out = solve(*args, **kwargs)
+    currents = out.currents_ma.copy()
+    currents[ctrl._past:] = 0.0
+    return dataclasses.replace(out, currents_ma=currents)
+
+  ctrl.problem.solve = no_current
+  cmd = ctrl(0.02, math.pi / 2, 0.0, math.radians(110.0), 0.0)
+  assert ctrl.metrics()["fallback_solves"] == 1
+  expected = np.maximum(shifted, ctrl._threshold_ma)
+  assert (cmd.current_q_ma, cmd.current_h_ma) == pytest.approx(tuple(expected))
+  assert cmd.current_h_ma > 20.0  # the kept plan still flexes
+
+
+def test_the_compiled_single_shooting_pass_is_the_segment_by_segment_one():
+  # ShootingProblem.simulate and .objective (one expanded CasADi function, evaluated at every
+  # pulse) against the plain path: the segments called one by one (rollout) and the objective
+  # written out (weighted mean square error plus the effort on the decided currents).
+  ctrl = _nmpc(104.0, period_s="0.02", horizon_s="0.12", step_s="0.01", effort_weight="3e-6")
+  problem = ctrl.problem
+  rng = np.random.default_rng(7)
+  currents = rng.uniform(0.0, 90.0, size=(problem.n_commands, 2))
+  x0 = np.array([310.0, 520.0, 17.0, 29.0, 1.61, 0.37, 0.02, 0.05])
+  ref = 95.0 + 9.0 * np.sin(np.arange(len(problem.node_time_s)) / 3.0)
+  n_seg = len(problem.segments)
+  end, theta = problem.rollout(x0, currents, 0, n_seg)
+  states = problem.simulate(x0, currents)
+  assert states.shape == (n_seg + 1, 8)
+  np.testing.assert_allclose(states[0], x0, rtol=0, atol=0)
+  np.testing.assert_allclose(states[-1], end, rtol=1e-12, atol=1e-9)
+  err = np.degrees(theta) - ref
+  plain = (np.dot(problem.node_weight, err * err)
+           + 3e-6 * np.sum(currents[problem.decided] ** 2))
+  assert problem.objective(x0, currents, ref) == pytest.approx(plain, rel=1e-12)

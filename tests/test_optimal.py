@@ -6,17 +6,16 @@ refining the control grid does not raise the optimum."""
 import json
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
-ca = pytest.importorskip("casadi")
-
-from fesmj.config import RunConfig  # noqa: E402
-from fesmj.layouts import pack_plant  # noqa: E402
-from fesmj.optimal.limit import optimal_run, split_options  # noqa: E402
-from fesmj.optimal.model import Smoothing, symbolic_rhs  # noqa: E402
-from fesmj.optimal.schedule import LoopTiming, loop_segments  # noqa: E402
-from fesmj.twin.kernel import rhs  # noqa: E402
+from fesmj.config import RunConfig
+from fesmj.layouts import pack_plant
+from fesmj.optimal.limit import optimal_run, split_options
+from fesmj.optimal.model import Smoothing, symbolic_rhs
+from fesmj.optimal.schedule import LoopTiming, loop_segments
+from fesmj.twin.kernel import rhs
 
 #: Widths far below the test states' scales, so that the smoothed law is the exact one there.
 TIGHT = Smoothing(velocity_m_s=1e-9, force_n=1e-9, recruitment=1e-6, current_ma=1e-6)

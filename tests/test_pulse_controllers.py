@@ -171,7 +171,7 @@ def test_clinical_profile_runs_its_controllers_by_default_and_nothing_else_chang
   chosen = _run_json(base + ["--profile", "clinical", "--controller", "pid"], capsys)
   assert chosen["controller"] == "pid"
   gait = ["run", "gait", "--backend", "analytic", "--duration-s", "0.3", "--json"]
-  assert _run_json(gait + ["--profile", "clinical"], capsys)["controller"] == "ilc"
+  assert _run_json(gait + ["--profile", "clinical"], capsys)["controller"] == "nmpc"
   assert _run_json(gait, capsys)["controller"] == "hosm"
 
 
@@ -201,13 +201,24 @@ def test_clinical_steps_physio_meets_the_bar_where_the_knee_can():
 
 @pytest.mark.slow
 def test_clinical_gait_is_tracked_within_a_degree_or_two_and_learning_helps():
-  # fesmj run gait --profile clinical (its default, ilc) and the law alone; every controller
+  # stride learning (ilc) and the law alone on the clinical gait; every controller
   # fesmj had before missed it by more than 20 deg RMS (docs/loop.md). Its ratio to the
   # physical limit is on docs/clinical_control.md where fesmj optimal exists.
   law = run_tracking("gait", controller="implicit_smc", profile="clinical").metrics
   learnt = run_tracking("gait", controller="ilc", profile="clinical").metrics
   assert law["rms_error_deg"] <= 2.5 and learnt["rms_error_deg"] <= 1.5
   assert learnt["rms_error_deg"] < 0.8 * law["rms_error_deg"]
+
+
+@pytest.mark.slow
+def test_clinical_gait_default_is_within_the_bar_of_the_physical_limit(capsys):
+  # Issue 13: fesmj run gait --profile clinical (its default, nmpc, on MuJoCo) within 1.5x of
+  # the physical limit, fesmj optimal gait --profile clinical (replayed on MuJoCo). Both are
+  # computed here; docs/clinical_control.md gives the measured ratio.
+  run = _run_json(["run", "gait", "--profile", "clinical", "--json"], capsys)
+  assert run["controller"] == "nmpc" and run["backend"] == "mujoco"
+  limit = _run_json(["optimal", "gait", "--profile", "clinical", "--json"], capsys)
+  assert run["rms_error_deg"] <= 1.5 * limit["rms_error_deg"]
 
 
 @pytest.mark.slow
@@ -225,6 +236,7 @@ def test_clinical_control_script_reports_the_runs_it_made(tmp_path):
   direct = run_tracking("gait", controller="implicit_smc", profile="clinical", duration_s=2.0)
   assert entry["metrics"]["rms_error_deg"] == direct.metrics["rms_error_deg"]
   assert entry["metrics"]["charge_mc"] == pytest.approx(sum(direct.metrics["charge_mc"].values()))
-  assert "ratio_to_limit" not in entry["metrics"] or results["optimal_available"]
+  # the limits come from the optimal study only (--limits-from), never from the runs
+  assert "ratio_to_limit" not in entry["metrics"] and not results["optimal_available"]
   rows = [e for e in results["runs"] if e["scenario"] == "gait"]
   assert len(clinical_control.table(results, "gait").splitlines()) == 2 + len(rows)

@@ -26,8 +26,7 @@ def add_parser(sub) -> None:
       description="Finds the stimulation sequence (one value per pulse per muscle, on the "
                   "device's grid) that minimises the tracking error of a scenario on its loop, "
                   "by direct multiple shooting on the twin's equations (smoothed), and replays "
-                  "it open loop on MuJoCo and the twin. Needs casadi (pip install "
-                  "fesmj[optimal]).")
+                  "it open loop on MuJoCo and the twin (CasADi with IPOPT).")
   opt.add_argument("scenario", nargs="?", default=None,
                    help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO})")
   opt.add_argument("--backend", default="mujoco",
@@ -54,7 +53,7 @@ def run(args) -> int:
     if "casadi" not in str(err):
       raise
     raise InputError("fesmj optimal", "casadi missing",
-                     "casadi installed: pip install 'fesmj[optimal]' (casadi >= 3.6)") from None
+                     "casadi installed, a dependency of fesmj: pip install 'casadi>=3.6'") from None
   from fesmj.outputs.run_files import write_run_outputs
 
   overrides = loop_overrides(args, parse_override_args(args.overrides))

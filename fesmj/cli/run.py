@@ -33,14 +33,16 @@ def add_parser(sub) -> None:
   run.add_argument("--controller", default=None,
                    help=f"one of {', '.join(controllers.CONTROLLERS)} "
                         f"(default {controllers.DEFAULT_CONTROLLER}; under --profile clinical "
-                        "the profile's: implicit_smc, ilc on the gait)")
+                        "the profile's: implicit_smc, nmpc on the gait)")
   run.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
   run.add_argument("--preset", default=None,
                    help=f"plant preset: {', '.join(PRESET_NAMES)} (default paper, or the "
                         "profile's)")
   add_overrides(run, "override a parameter: ctrl.* (controller, e.g. ctrl.xi_q=0.3, "
                      "ctrl.period_s=1e-3), stim.*, sensor.*, scenario.* (e.g. "
-                     "scenario.time_scale=4), or a plant field (repeatable; fesmj list shows all)")
+                     "scenario.time_scale=4), a plant field, or model.FIELD (a plant field of "
+                     "the controller's model only, e.g. model.quadriceps.max_force_n=300; "
+                     "default the plant's) (repeatable; fesmj list shows all)")
   add_loop_options(run)
   add_length_options(run)
   run.add_argument("--json", action="store_true", help="print the metrics as one JSON object")

@@ -43,7 +43,7 @@ def run(args) -> int:
       raise InputError("--only", name, f"one of {', '.join(PROTOCOLS)}")
   config = RunConfig.parse(parse_override_args(args.overrides), preset=args.preset)
   for key, _ in config.overrides:
-    if key.startswith(("sensor.", "ctrl.", "scenario.")) or key in ("stim.device",
+    if key.startswith(("sensor.", "ctrl.", "scenario.", "model.")) or key in ("stim.device",
                                                                      "stim.command_latency_s"):
       raise InputError(key, dict(config.overrides)[key], "a plant or stim.* muscle setting: "
                        "fesmj validate runs the published protocols on the muscle and knee, "

@@ -126,6 +126,10 @@ class EnvOptions:
     elif not (isinstance(pairs, tuple) and all(isinstance(p, tuple) and len(p) == 2
                                                 for p in pairs)):
       raise InputError("overrides", pairs, "a dict or tuple of (KEY, VALUE) pairs (--set)")
+    for key, value in self.overrides:
+      if str(key).startswith(("ctrl.", "model.")):
+        raise InputError(f"overrides {key}", value, "a plant field, stim.* or sensor.*: the "
+                         "policy is the env's controller (no ctrl.* or model.* setting)")
 
   @classmethod
   def from_kwargs(cls, kwargs: dict[str, Any]) -> "EnvOptions":

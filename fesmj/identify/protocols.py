@@ -142,7 +142,7 @@ def check_settings(protocol: str, overrides) -> None:
     if key in ("stim.device", "stim.command_latency_s"):
       raise InputError(key, value, "the ideal stimulator's (fesmj record writes the delivered "
                        "stimulation, which fesmj identify replays as it is)")
-    if key.startswith(("ctrl.", "scenario.")) and protocol != "steps":
+    if key.startswith(("ctrl.", "scenario.", "model.")) and protocol != "steps":
       raise InputError(key, value, f"a setting {protocol} uses: only steps runs a controller "
                        "and a scenario (a recording's length: --duration-s)")
     if key in ("scenario.name", "scenario.duration_s"):

@@ -46,7 +46,7 @@ def check_settings(overrides: Mapping[str, str]) -> None:
   """Refuses the settings a replayed recording does not take (its stimulation was delivered:
   no device or latency acts again; no controller, sensor or scenario runs)."""
   for key, value in overrides.items():
-    if key.startswith(("sensor.", "ctrl.", "scenario.")) or key in ("stim.device",
+    if key.startswith(("sensor.", "ctrl.", "scenario.", "model.")) or key in ("stim.device",
                                                                      "stim.command_latency_s"):
       raise InputError(key, value, "a plant or stim.* muscle setting: fesmj identify replays the "
                        "delivered stimulation on the muscles and knee, without a controller, "

@@ -6,8 +6,8 @@
 * :mod:`fesmj.optimal.limit`: ``fesmj optimal``: the optimum, replayed open loop on the exact
   model (MuJoCo and the twin) through the loop of ``fesmj run``.
 
-CasADi is an optional dependency (``pip install fesmj[optimal]``); importing this package
-without it fails with the ImportError of ``casadi``.
+CasADi is a core dependency (``nmpc``, which builds on this package, is the clinical gait's
+default controller); importing this package without it fails with the ImportError of ``casadi``.
 
 May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`,
 :mod:`fesmj.optimal.problem`.

@@ -131,6 +131,8 @@ class ShootingProblem:
     self._expand = len(segments) <= 100
     self._build(charge_weight, effort_weight, angle_range_rad, max_iterations,
                 dict(ipopt_options or {}))
+    if self._expand:  # built now, not inside the first NMPC pulse's time
+      self._single_shooting()
 
   def _segment_function(self, steps: int, substeps: int) -> ca.Function:
     key = (steps, substeps)
@@ -184,19 +186,14 @@ class ShootingProblem:
       g.append((X[:, s + 1] - end) / sx)
       thetas.append(nodes)
     theta = ca.vertcat(*thetas)
-    err = theta * _DEG - ref
-    f = ca.dot(ca.DM(self.node_weight), err * err)
-    d = self.drive
-    if n_dec:
-      per = ca.DM(self.period_s[self.decided]).T
-      f = f + charge_weight * ca.sum2(ca.sum1(U) * per) * d.pulse_width_us * d.frequency_hz * 1e-6
-      f = f + effort_weight * ca.sumsqr(U)
+    self._weights = (charge_weight, effort_weight)
+    f = self._objective(theta, U, ref)
     w = ca.vertcat(ca.vec(Xs), ca.vec(Us))
     p = ca.vertcat(x0, ca.vec(fixed), ref)
     gg = ca.vertcat(*g)
     self._n_w, self._n_x, self._n_g = w.numel(), X.numel(), gg.numel()
     self._theta = ca.Function("theta", [w, p], [theta, f])
-    self._simulate_functions = None
+    self._shooting = None  # the single-shooting pass, compiled on first use (_single_shooting)
     opts = {"expand": self._expand, "print_time": False,
             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
                       "tol": 1e-8, **ipopt_options}}
@@ -211,6 +208,53 @@ class ShootingProblem:
     lbx[4, :], ubx[4, :] = lo, hi
     self._lbx = np.concatenate([lbx.ravel(order="F"), np.zeros(2 * n_dec)])
     self._ubx = np.concatenate([ubx.ravel(order="F"), np.ones(2 * n_dec)])
+
+  def _objective(self, theta, decided_ma, reference_deg):
+    """The objective (module docstring) of knee angles ``theta`` (rad, at the nodes) and the
+    decided currents (2, n_decided; mA): one expression for the NLP and the single-shooting
+    pass, CasADi MX or SX alike."""
+    charge_weight, effort_weight = self._weights
+    err = theta * _DEG - reference_deg
+    f = ca.dot(ca.DM(self.node_weight), err * err)
+    d = self.drive
+    if self.decided:
+      per = ca.DM(self.period_s[self.decided]).T
+      f = f + (charge_weight * ca.sum2(ca.sum1(decided_ma) * per) * d.pulse_width_us
+               * d.frequency_hz * 1e-6)
+      f = f + effort_weight * ca.sumsqr(decided_ma)
+    return f
+
+  def _single_shooting(self) -> ca.Function:
+    """(x0 (8,), currents (2, n_commands) mA, reference (n_nodes,) deg) -> (states (8,
+    n_segments + 1), theta (n_nodes,) rad, objective): the segments chained from x0 as one
+    expanded function (a short problem's: the NMPC evaluates it at every pulse)."""
+    if self._shooting is None:
+      x0 = ca.SX.sym("x0", 8)
+      cur = ca.SX.sym("I", 2, self.n_commands)
+      ref = ca.SX.sym("ref", len(self.node_time_s))
+      x, states, thetas = x0, [x0], []
+      for fn, command in self._plan:
+        v = []
+        for i in range(2):
+          c = command[i]
+          v += [0.0, 0.0] if c < 0 else list(self._muscle_inputs(cur[i, c]))
+        x, nodes = fn(x, ca.vertcat(*v))
+        states.append(x)
+        thetas.append(nodes)
+      theta = ca.vertcat(*thetas)
+      decided = (cur[:, self.decided] if self.decided else ca.SX(2, 0))
+      self._shooting = ca.Function("single_shooting", [x0, cur, ref],
+                                   [ca.horzcat(*states), theta,
+                                    self._objective(theta, decided, ref)])
+    return self._shooting
+
+  def objective(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray) -> float:
+    """The objective of ``currents_ma`` (n_commands, 2) rolled through the smoothed model from
+    ``x0`` (single shooting: a feasible trajectory, unlike a stopped solve's iterate), with
+    ``reference_deg`` at :attr:`node_time_s`."""
+    _, _, f = self._single_shooting()(np.asarray(x0, float), np.asarray(currents_ma, float).T,
+                                       np.asarray(reference_deg, float))
+    return float(f)
 
   def rollout(self, x, currents_ma: np.ndarray, first: int, last: int):
     """(state at the start of segment ``last``, knee angles (rad) at the nodes of segments
@@ -241,7 +285,13 @@ class ShootingProblem:
 
   def simulate(self, x0, currents_ma: np.ndarray) -> np.ndarray:
     """The smoothed model's shooting nodes (n_segments + 1, 8) under ``currents_ma``
-    (n_commands, 2): a forward pass, the feasible start of a solve."""
+    (n_commands, 2): a forward pass, the feasible start of a solve (a short problem's through
+    the compiled single-shooting pass, a long one's segment by segment)."""
+    if self._expand:
+      states, _, _ = self._single_shooting()(np.asarray(x0, float),
+                                             np.asarray(currents_ma, float).T,
+                                             np.zeros(len(self.node_time_s)))
+      return np.asarray(states).T.copy()
     x = np.asarray(x0, float)
     states = [x]
     for fn, command in self._plan:
