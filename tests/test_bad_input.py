@@ -575,9 +575,11 @@ def test_ctrl_c_during_imports_is_one_line_and_exit_130(tmp_path, module, args):
 
 
 def test_importing_fesmj_in_a_program_keeps_its_ctrl_c():
+  # The program's handler before the import, whatever it is: Python's own, or SIG_IGN where the
+  # program was started in the background of a shell without job control.
   done = subprocess.run(
-      [sys.executable, "-c", "import signal, fesmj\n"
-       "print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)"],
+      [sys.executable, "-c", "import signal\nbefore = signal.getsignal(signal.SIGINT)\n"
+       "import fesmj\nprint(signal.getsignal(signal.SIGINT) is before)"],
       env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True, timeout=120)
   assert done.stdout == "True\n", done.stderr
 
