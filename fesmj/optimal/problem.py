@@ -147,6 +147,20 @@ class ShootingProblem:
                                          [end, ca.vertcat(*[n[4] for n in nodes])])
     return self._functions[key]
 
+  def _segment_inputs(self, command, current) -> list:
+    """A segment function's muscle inputs v = (on_q, alpha_q, on_h, alpha_h): zeros for a
+    muscle no command drives (``command[i]`` -1), else :meth:`_muscle_inputs` of
+    ``current(c, i)``, command c's current for muscle i (CasADi or numbers alike)."""
+    v = []
+    for i in range(2):
+      c = command[i]
+      v += [0.0, 0.0] if c < 0 else list(self._muscle_inputs(current(c, i)))
+    return v
+
+  def _numeric_inputs(self, command, currents_ma: np.ndarray) -> list[float]:
+    """:meth:`_segment_inputs` of the currents (n_commands, 2) as numbers."""
+    return [float(y) for y in self._segment_inputs(command, lambda c, i: currents_ma[c, i])]
+
   def _muscle_inputs(self, current):
     d = self.drive
     return (chemical_on(current, self.smoothing),
@@ -172,17 +186,11 @@ class ShootingProblem:
     slot = {c: j for j, c in enumerate(self.decided)}
 
     def current(c, i):
-      if c < 0:
-        return None
       return fixed[i, c] if c < self.n_fixed else U[i, slot[c]]
 
     g, thetas = [(X[:, 0] - x0) / sx], []
     for s, (fn, command) in enumerate(self._plan):
-      v = []
-      for i in range(2):
-        cur = current(command[i], i)
-        v += [0.0, 0.0] if cur is None else list(self._muscle_inputs(cur))
-      end, nodes = fn(X[:, s], ca.vertcat(*v))
+      end, nodes = fn(X[:, s], ca.vertcat(*self._segment_inputs(command, current)))
       g.append((X[:, s + 1] - end) / sx)
       thetas.append(nodes)
     theta = ca.vertcat(*thetas)
@@ -193,7 +201,8 @@ class ShootingProblem:
     gg = ca.vertcat(*g)
     self._n_w, self._n_x, self._n_g = w.numel(), X.numel(), gg.numel()
     self._theta = ca.Function("theta", [w, p], [theta, f])
-    self._shooting = None  # the single-shooting pass, compiled on first use (_single_shooting)
+    self._shooting = None  # the single-shooting pass (_single_shooting): a short problem's is
+    #                        built at construction, a long one's only if asked for
     opts = {"expand": self._expand, "print_time": False,
             "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iterations),
                       "tol": 1e-8, **ipopt_options}}
@@ -234,10 +243,7 @@ class ShootingProblem:
       ref = ca.SX.sym("ref", len(self.node_time_s))
       x, states, thetas = x0, [x0], []
       for fn, command in self._plan:
-        v = []
-        for i in range(2):
-          c = command[i]
-          v += [0.0, 0.0] if c < 0 else list(self._muscle_inputs(cur[i, c]))
+        v = self._segment_inputs(command, lambda c, i: cur[i, c])
         x, nodes = fn(x, ca.vertcat(*v))
         states.append(x)
         thetas.append(nodes)
@@ -262,11 +268,7 @@ class ShootingProblem:
     x = np.asarray(x, float)
     thetas = []
     for fn, command in self._plan[first:last]:
-      v = []
-      for i in range(2):
-        c = command[i]
-        v += [0.0, 0.0] if c < 0 else [float(y) for y in self._muscle_inputs(currents_ma[c, i])]
-      end, nodes = fn(x, v)
+      end, nodes = fn(x, self._numeric_inputs(command, currents_ma))
       x = np.asarray(end).ravel()
       thetas.append(np.asarray(nodes).ravel())
     return x, (np.concatenate(thetas) if thetas else np.zeros(0))
@@ -295,11 +297,7 @@ class ShootingProblem:
     x = np.asarray(x0, float)
     states = [x]
     for fn, command in self._plan:
-      v = []
-      for i in range(2):
-        c = command[i]
-        v += [0.0, 0.0] if c < 0 else [float(y) for y in self._muscle_inputs(currents_ma[c, i])]
-      x = np.asarray(fn(x, v)[0]).ravel()
+      x = np.asarray(fn(x, self._numeric_inputs(command, currents_ma))[0]).ravel()
       states.append(x)
     return np.array(states)
 
