@@ -26,6 +26,7 @@ from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseM
 from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
+from fesmj.records import parse_decimal
 from fesmj.stimulator import StimulationParams
 
 __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams",
@@ -92,10 +93,13 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "no controller key: set stim.pulse_width_us, the stimulator's pulse width "
                        "(one setting for every command of the run)")
     elif key == "period_s":
-      try:
-        period = float(value)
-      except (TypeError, ValueError):
-        raise InputError("ctrl.period_s", value, "a number (s)") from None
+      if isinstance(value, str):  # a plain decimal: "1_0e-4" is not read as 1e-3
+        period = parse_decimal(value, "ctrl.period_s", "s")
+      else:
+        try:
+          period = float(value)
+        except (TypeError, ValueError):
+          raise InputError("ctrl.period_s", value, "a number (s)") from None
     else:
       allowed = ", ".join(sorted(set().union(*fields.values()) | {"period_s"}))
       why = ""

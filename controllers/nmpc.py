@@ -125,7 +125,7 @@ class NMPCParams(ObserverParams):
              "current on the clinical gait, 1e-7 let co-contraction fatigue the muscles "
              "(module docstring, tuning)")
   max_iterations: float = quantity(
-      5, "-", lo=1.0,
+      5, "-", lo=1.0, whole=True,
       source="[choice] IPOPT iterations per solve from the warm start: the real-time budget "
              "(3 lost the gait, 20 did no better than 5; module docstring, tuning)")
 

@@ -5,9 +5,12 @@ Every fesmj record (the plant's in :mod:`fesmj.plant.params`, the stimulator's i
 numeric fields are made by :func:`quantity` (unit, bounds, source in the field's metadata),
 validated on construction by :func:`validate_fields`, documented for ``help()`` by
 :func:`documented`, listed by :func:`parameter_rows` and varied by :func:`apply_overrides`
-(``body.mass_kg=3.2``). Sources: **[paper]** stated in the founding paper, **[derived]**
-follows from its definitions (MODEL.md), **[choice]** chosen by fesmj for the reason written
-next to it, **[device]** a stimulator's datasheet or protocol.
+(``body.mass_kg=3.2``), whose text values :func:`parse_decimal` reads: the one reader of a
+number a user wrote (``--set``, the command line's options, preset files, CSV files), which
+refuses what Python's float() would read otherwise than written ("0_5" as 5.0). Sources:
+**[paper]** stated in the founding paper, **[derived]** follows from its definitions
+(MODEL.md), **[choice]** chosen by fesmj for the reason written next to it, **[device]** a
+stimulator's datasheet or protocol.
 
 May use: :mod:`fesmj.errors` only.
 """
@@ -17,21 +20,61 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import re
 from typing import Any, Mapping
 
 from fesmj.errors import InputError
 
 __all__ = ["quantity", "enum_quantity", "documented", "validate_fields", "apply_overrides",
            "with_choice_defaults",
-           "parameter_rows", "plain", "from_plain"]
+           "parameter_rows", "plain", "from_plain", "parse_decimal", "parse_whole",
+           "PLAIN_DECIMAL"]
+
+#: What a number written by a user may look like: ASCII digits with an optional sign, decimal
+#: point and exponent. Python's float() and int() also read "0_5" (as 5.0), "1_000", other
+#: scripts' digits ("١٢"), "nan" and "infinity": each is refused rather than read otherwise than
+#: the user meant it.
+PLAIN_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_PLAIN_WHOLE = re.compile(r"[+-]?[0-9]+")
+_DECIMAL_TEXT = ("a number written as a plain decimal (digits 0-9, an optional sign, point and "
+                 "exponent: 0.5, -2, 1e-3)")
+
+
+def parse_decimal(text: Any, field: str, unit: str = "") -> float:
+  """The finite number that ``text`` (a str) writes as a plain decimal (:data:`PLAIN_DECIMAL`;
+  spaces around it are ignored). Raises InputError naming ``field`` with the text as written;
+  ``unit`` ends the message. The one parser of a number a user wrote (``--set``, options,
+  preset files, CSV cells): use it for any text that becomes a number."""
+  suffix = f" ({unit})" if unit else ""
+  stripped = text.strip() if isinstance(text, str) else None
+  if stripped is not None and stripped.lstrip("+-").lower() in ("nan", "inf", "infinity"):
+    raise InputError(field, text, f"a finite number{suffix}")
+  if stripped is None or not PLAIN_DECIMAL.fullmatch(stripped):
+    raise InputError(field, text, _DECIMAL_TEXT + suffix)
+  value = float(stripped)
+  if not math.isfinite(value):  # 1e999: a plain decimal, but beyond a double
+    raise InputError(field, text, f"a finite number{suffix}")
+  return value
+
+
+def parse_whole(text: Any, field: str, what: str = "a whole number") -> int:
+  """The integer that ``text`` (a str) writes in ASCII digits with an optional sign; else an
+  InputError naming ``field``, ending with ``what`` (what the number counts)."""
+  stripped = text.strip() if isinstance(text, str) else None
+  if stripped is None or not _PLAIN_WHOLE.fullmatch(stripped):
+    raise InputError(field, text, f"{what}, in digits 0-9")
+  return int(stripped)
 
 
 def _q(default: Any, unit: str, *, lo: float | None = None, hi: float | None = None,
-       lo_open: bool = False, hi_open: bool = False, source: str = "", limit: str = "") -> Any:
+       lo_open: bool = False, hi_open: bool = False, source: str = "", limit: str = "",
+       whole: bool = False) -> Any:
   """A dataclass field carrying its unit, bounds and provenance in its metadata; ``limit`` says
-  in a few words what sets the bounds (it ends the error message of a value outside them)."""
+  in a few words what sets the bounds (it ends the error message of a value outside them);
+  ``whole``: only whole numbers (a count: 1.5 is refused, not truncated where it is used)."""
   return dataclasses.field(default=default, metadata=dict(
-      unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, source=source, limit=limit))
+      unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, source=source, limit=limit,
+      whole=whole))
 
 
 def _enum_field(default: enum.Enum, source: str) -> Any:
@@ -40,7 +83,12 @@ def _enum_field(default: enum.Enum, source: str) -> Any:
       unit="-", lo=None, hi=None, lo_open=False, hi_open=False, source=source))
 
 
-def _allowed_text(meta: Mapping[str, Any]) -> str:
+def _whole(f: dataclasses.Field) -> bool:
+  """Whether field ``f`` takes whole numbers only: marked ``whole`` or annotated ``int``."""
+  return bool(f.metadata.get("whole")) or f.type in (int, "int")
+
+
+def _allowed_text(meta: Mapping[str, Any], whole: bool = False) -> str:
   lo, hi, unit = meta["lo"], meta["hi"], meta["unit"]
   parts = []
   if lo is not None:
@@ -49,7 +97,8 @@ def _allowed_text(meta: Mapping[str, Any]) -> str:
     parts.append(f"{'<' if meta['hi_open'] else '<='} {hi:g}")
   bounds = " and ".join(parts) if parts else "any"
   limit = meta.get("limit")
-  return f"a finite number {bounds} ({unit})" + (f", {limit}" if limit else "")
+  kind = "a whole number" if whole else "a finite number"
+  return f"{kind} {bounds} ({unit})" + (f", {limit}" if limit else "")
 
 
 def _validate_fields(record: Any) -> None:
@@ -67,8 +116,10 @@ def _validate_fields(record: Any) -> None:
       ok = value > meta["lo"] if meta["lo_open"] else value >= meta["lo"]
     if ok and meta["hi"] is not None:
       ok = value < meta["hi"] if meta["hi_open"] else value <= meta["hi"]
+    if ok and _whole(f):
+      ok = float(value).is_integer()
     if not ok:
-      raise InputError(f"{name}.{f.name}", value, _allowed_text(meta))
+      raise InputError(f"{name}.{f.name}", value, _allowed_text(meta, _whole(f)))
 
 
 def _documented(cls):
@@ -109,10 +160,7 @@ def _convert(record: Any, f: dataclasses.Field, raw: Any, key: str) -> Any:
       allowed = ", ".join(m.value for m in enum_type)
       raise InputError(key, raw, f"one of {allowed}") from None
   if isinstance(raw, str):
-    try:
-      return float(raw)
-    except ValueError:
-      raise InputError(key, raw, f"a number ({f.metadata.get('unit', '')})") from None
+    return parse_decimal(raw, key, f.metadata.get("unit", ""))
   return raw
 
 

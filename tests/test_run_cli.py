@@ -81,7 +81,7 @@ def bad_references(tmp_path):
     (["run", "stairs"], "scenario='stairs'"),
     (["run", "--reference", "@missing"], "columns='time_s,knee_deg'"),
     (["run", "--reference", "@backwards"], "time_s (line 4)=0.5"),  # file lines, header is 1
-    (["run", "--reference", "@nan"], "angle_deg (line 3)=nan"),
+    (["run", "--reference", "@nan"], "angle_deg (line 3)='nan'"),
     (["run", "--reference", "@range"], "angle_deg (line 3)=170.0"),
     (["run", "--reference", "@text"], "angle_deg (line 3)='bent'"),
     (["run", "--reference", "/nonexistent/ref.csv"], "--reference='/nonexistent/ref.csv'"),

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 __all__ = ["Parser", "positive_float", "int_arg", "float_arg", "claimed", "report_result",
@@ -24,34 +23,45 @@ class Parser(argparse.ArgumentParser):
 
 
 def positive_float(name: str):
+  """A parser of a finite number > 0 written as a plain decimal (:func:`fesmj.records.
+  parse_decimal`: "1_0" or "١" are refused, not read as 10 or 1)."""
   def parse(text: str) -> float:
-    try:
-      value = float(text)
-    except ValueError:
-      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a number > 0") from None
-    if not (math.isfinite(value) and value > 0):
+    value = _decimal(name, text)
+    if not value > 0:
       raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a finite number > 0")
     return value
   return parse
 
 
 def int_arg(name: str, what: str):
-  """A parser of a whole number; ``what`` says what it counts, for the error."""
+  """A parser of a whole number in digits 0-9 (:func:`fesmj.records.parse_whole`); ``what``
+  says what it counts, for the error."""
   def parse(text: str) -> int:
+    from fesmj.errors import InputError
+    from fesmj.records import parse_whole
     try:
-      return int(text)
-    except ValueError:
-      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: {what}") from None
+      return parse_whole(text, name, what)
+    except InputError as err:
+      raise argparse.ArgumentTypeError(str(err)) from None
   return parse
 
 
 def float_arg(name: str):
+  """A parser of a finite number written as a plain decimal (:func:`fesmj.records.
+  parse_decimal`)."""
   def parse(text: str) -> float:
-    try:
-      return float(text)
-    except ValueError:
-      raise argparse.ArgumentTypeError(f"{name}={text!r} is not allowed: a number") from None
+    return _decimal(name, text)
   return parse
+
+
+def _decimal(name: str, text: str) -> float:
+  """``text`` read by :func:`fesmj.records.parse_decimal`, its error as argparse's."""
+  from fesmj.errors import InputError
+  from fesmj.records import parse_decimal
+  try:
+    return parse_decimal(text, name)
+  except InputError as err:
+    raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def claimed(out):

@@ -74,7 +74,7 @@ class OptimalOptions:
              "where the error does not depend on a current (1e-7 deg^2/mA^2: under 1e-3 deg^2 "
              "at 80 mA on both muscles over a run)")
   max_iterations: float = quantity(
-      400, "-", lo=1.0, source="[choice] IPOPT's iteration limit")
+      400, "-", lo=1.0, whole=True, source="[choice] IPOPT's iteration limit")
   guess_fraction: float = quantity(
       0.3, "-", lo=0.0, hi=1.0,
       source="[choice] the initial guess: every current at this recruited fraction (from below "

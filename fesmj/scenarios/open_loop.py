@@ -17,7 +17,7 @@ gravity and the damping act, and a shank heavier than the paper's (``winter``) s
 free knee, then rests and tests recovery; it is meant for a knee with fatigue (``--preset
 physio``), and its peak force per contraction is read from ``comparison.csv``.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.stimulator`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.stimulator`.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ import math
 from typing import Any, Mapping
 
 from fesmj.errors import InputError
+from fesmj.records import parse_decimal
 from fesmj.stimulator import StimulationCommand
 from fesmj.stimulator import StimulationParams
 
@@ -138,10 +139,13 @@ class OpenLoopScenario:
                          "(one setting for every command of the run)")
       if key not in allowed:
         raise InputError(f"scenario.{key}", raw, f"one of scenario.{', scenario.'.join(allowed)}")
-      try:
-        value = float(raw)
-      except (TypeError, ValueError):
-        raise InputError(f"scenario.{key}", raw, "a number") from None
+      if isinstance(raw, str):  # a plain decimal: "0_5" is not read as 5
+        value = parse_decimal(raw, f"scenario.{key}")
+      else:
+        try:
+          value = float(raw)
+        except (TypeError, ValueError):
+          raise InputError(f"scenario.{key}", raw, "a number") from None
       if value != value:
         raise InputError(f"scenario.{key}", raw, "a number, not NaN")
       changes[key] = value

@@ -10,7 +10,7 @@ flexion as in MODEL.md section 1 (0 = extension, 90 deg = rest). Three kinds:
 - :class:`TabulatedReference`: any trajectory given as samples (a CSV file with columns
   ``time_s,angle_deg``), interpolated by a cubic spline that must stay in the joint range.
 
-May use: :mod:`fesmj.errors`, numpy, scipy.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, numpy, scipy.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from fesmj.errors import InputError
+from fesmj.records import parse_decimal
 
 __all__ = ["Reference", "StepReference", "GaitReference", "TabulatedReference",
            "winter_knee_flexion", "GaitFit", "fit_gait", "load_reference_csv"]
@@ -353,11 +354,8 @@ def load_reference_csv(path: str | Path, *,
     if not any(cell.strip() for cell in row):
       continue
     for idx, name, store in ((it, "time_s", times), (ia, "angle_deg", angles)):
-      try:
-        store.append(float(row[idx]))
-      except (IndexError, ValueError):
-        cell = row[idx] if idx < len(row) else ""
-        raise InputError(f"{source}: {name} (line {line})", cell, "a number") from None
+      cell = row[idx] if idx < len(row) else ""  # a plain decimal: "1_0" is not read as 10
+      store.append(parse_decimal(cell, f"{source}: {name} (line {line})"))
     lines.append(line)
   ref = TabulatedReference(times, angles, angle_range_deg=angle_range_deg, source=source,
                            lines=lines)

@@ -10,7 +10,7 @@ Scenarios (:data:`SCENARIOS`, ``fesmj run SCENARIO``):
   rest; ``scenario.time_scale`` slows it down.
 - ``reference``: any reference from a CSV file (``--reference FILE``).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.scenarios.references`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.scenarios.references`.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from fesmj.errors import InputError
+from fesmj.records import parse_decimal
 from fesmj.scenarios.references import GaitReference, StepReference, load_reference_csv
 
 __all__ = ["TrackingScenario", "SCENARIOS", "DEFAULT_SCENARIO", "get_scenario"]
@@ -125,10 +126,13 @@ def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *
 
 
 def _number(field: str, raw: Any, integer: bool = False) -> float | int:
-  try:
-    value = float(raw)
-  except (TypeError, ValueError):
-    raise InputError(field, raw, "a number") from None
+  if isinstance(raw, str):  # a plain decimal: "1_0" is not read as 10
+    value = parse_decimal(raw, field)
+  else:
+    try:
+      value = float(raw)
+    except (TypeError, ValueError):
+      raise InputError(field, raw, "a number") from None
   if not math.isfinite(value) or value <= 0:
     raise InputError(field, raw, "a finite number > 0")
   if integer:

@@ -36,7 +36,7 @@ __all__ = ["StimulationMode", "RecruitmentShape", "StimulationParams", "Stimulat
            "recruited_fraction",
            "chemical_input", "chemical_rate", "STIM_MAX_CURRENT_MA", "STIM_MAX_PULSE_WIDTH_US",
            "STIM_MAX_FREQUENCY_HZ", "STIM_MAX_DUTY_CYCLE", "STIM_MAX_CHARGE_PER_PHASE_UC",
-           "duty_cycle", "charge_per_phase_uc", "beyond_limit"]
+           "duty_cycle", "charge_per_phase_uc", "beyond_limit", "STIM_MIN_PULSE_WIDTH_US"]
 
 
 class StimulationMode(enum.Enum):
@@ -73,6 +73,11 @@ STIM_MAX_CURRENT_MA = 300.0
 #: used for quadriceps FES. (ScienceMode 4's free waveforms allow longer phases; fesmj's
 #: recruitment curve is set for pulses of a few hundred us.)
 STIM_MAX_PULSE_WIDTH_US = 500.0
+#: Shortest phase (us) [device]: the RehaMove 3's 10 us (ScienceMode 4, '0; 10-65520 us'; the
+#: RehaStim 2's is 20 us, fesmj.stimulator.devices). A shorter pulse width is no stimulation a
+#: cited device delivers (1e-300 us was read as a setting before); the command's own 0 us, no
+#: pulse, is a command, not this setting.
+STIM_MIN_PULSE_WIDTH_US = 10.0
 #: Highest pulse rate (Hz) [device]: 2000 Hz, the shortest channel period of 0.5 ms of the
 #: RehaMove 3 (ScienceMode 4 C library, ``Smpt_ml_channel_config.period`` [0.5-16383] ms) and of
 #: the RehaStim P24 (pyScienceMode's 0.5-2000 Hz check).
@@ -133,10 +138,12 @@ class StimulationParams:
              f"with pulse_width_us, I_max * PW <= {STIM_MAX_CHARGE_PER_PHASE_UC:g} uC per phase "
              "(STIM_MAX_CHARGE_PER_PHASE_UC: the RehaStim 2's 130 mA x 500 us)")
   pulse_width_us: float = quantity(
-      300.0, "us", lo=0.0, lo_open=True, hi=STIM_MAX_PULSE_WIDTH_US,
-      limit="the RehaStim 2's longest phase",
+      300.0, "us", lo=STIM_MIN_PULSE_WIDTH_US, hi=STIM_MAX_PULSE_WIDTH_US,
+      limit="the RehaMove 3's shortest phase to the RehaStim 2's longest",
       source="[choice] pulse width of every pulse of the run: 300 us lies in the 200-500 us used "
-             f"for surface and implanted quadriceps FES. Bound <= {STIM_MAX_PULSE_WIDTH_US:g} us: "
+             "for surface and implanted quadriceps FES. Bound >= "
+             f"{STIM_MIN_PULSE_WIDTH_US:g} us: the RehaMove 3's shortest phase (ScienceMode 4). "
+             f"Bound <= {STIM_MAX_PULSE_WIDTH_US:g} us: "
              "the RehaStim 2's 0-500 us (ScienceMode 2 protocol via pyScienceMode); with "
              f"frequency_hz, PW * f <= {STIM_MAX_DUTY_CYCLE:g} (STIM_MAX_DUTY_CYCLE), with "
              f"max_current_ma, I_max * PW <= {STIM_MAX_CHARGE_PER_PHASE_UC:g} uC")
