@@ -16,7 +16,9 @@ A preset file (``--preset FILE``, :func:`load_preset_file`; ``fesmj identify --o
 one) is a JSON or TOML object ``{"base": NAME, "description": TEXT, "settings": {KEY: {"value":
 VALUE, "source": TEXT}}, "command": [...]}``: a named preset and dotted settings applied after
 its own, each with its source (``command``, the command line that wrote it, is a note). A key
-not among these (a misspelt ``settings``) is refused, naming it.
+not among these (a misspelt ``settings``) is refused, naming it; so are a key given twice, a
+setting with a key but ``value`` and ``source`` (a ``unit``: a field's unit is in its name), a
+base that is not a preset's name, and a value that is not a string or a number.
 
 May use: :mod:`fesmj.errors`.
 """
@@ -167,41 +169,88 @@ def is_preset_file(name: str | None) -> bool:
 def load_preset_file(path: str) -> tuple[Preset, str]:
   """(the preset, the file's sha256) of a preset file (module docstring): named as its base, with
   the base's settings then the file's. Raises InputError naming the file and what is wrong; the
-  base must be a named preset."""
+  base must be a named preset. Read as written: a key given twice, a setting with a key other
+  than ``value`` and ``source`` (a ``unit``: the field's own is in its name), a value that is
+  not a string or a number, and nesting deeper than the parser allows are refused."""
   import hashlib
-  import json
-  import tomllib
   from pathlib import Path
   try:
     data = Path(path).read_bytes()
   except OSError as err:
     raise InputError("--preset", path, f"a readable preset file ({err.strerror})") from None
-  try:
-    text = data.decode("utf-8")
-    content = tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
-  except (UnicodeDecodeError, ValueError) as err:
-    raise InputError("--preset", path, f"a JSON or TOML preset file ({err})") from None
+  content = _parse_preset_text(path, data)
   if isinstance(content, dict) and set(content) - set(PRESET_FILE_KEYS):
     unknown = sorted(set(content) - set(PRESET_FILE_KEYS))
     # A misspelt "settings" would otherwise run the base preset as if it were the file's.
     raise InputError(f"{path} keys", ",".join(unknown), f"only {', '.join(PRESET_FILE_KEYS)}")
-  if not isinstance(content, dict) or content.get("base") not in PRESETS:
-    raise InputError(f"{path} base", content.get("base") if isinstance(content, dict) else
-                     content, f"one of {', '.join(PRESETS)}")
+  base = content.get("base") if isinstance(content, dict) else content
+  if not (isinstance(base, str) and base in PRESETS):  # a list or an object is no name
+    raise InputError(f"{path} base", base, f"one of {', '.join(PRESETS)}")
+  if not isinstance(content.get("description", ""), str):
+    raise InputError(f"{path} description", content["description"], "a text")
   settings = content.get("settings", {})
   if not isinstance(settings, dict):
     raise InputError(f"{path} settings", settings, "an object of KEY: {value, source}")
-  rows = []
-  for key, entry in settings.items():
-    if not (isinstance(entry, dict) and "value" in entry and isinstance(entry.get("source"), str)
-            and entry["source"].strip()):
-      raise InputError(f"{path} settings.{key}", entry, "an object {\"value\": VALUE, "
-                       "\"source\": TEXT} (every setting says where it comes from)")
-    if str(key).startswith("model."):
-      raise InputError(f"{path} settings.{key}", entry["value"], "a setting of the knee: "
-                       "model.* is a run's model of it for its controller (fesmj run --set)")
-    rows.append((str(key), str(entry["value"]), entry["source"]))
-  preset = Preset(name=content["base"], body=PRESETS[content["base"]].body,
+  rows = [_preset_row(path, key, entry) for key, entry in settings.items()]
+  preset = Preset(name=base, body=PRESETS[base].body,
                   description=f"{Path(path).name}: {content.get('description', '')}",
-                  settings=PRESETS[content["base"]].settings + tuple(rows))
+                  settings=PRESETS[base].settings + tuple(rows))
   return preset, hashlib.sha256(data).hexdigest()
+
+
+#: The keys of one setting of a preset file.
+_SETTING_KEYS = ("value", "source")
+
+
+def _parse_preset_text(path: str, data: bytes):
+  """The JSON or TOML content of a preset file; InputError for text that is not one, a key
+  given twice (JSON would keep the last silently; TOML refuses it itself), JSON's NaN and
+  Infinity (no JSON numbers) or nesting too deep for the parser (a RecursionError before)."""
+  import json
+  import tomllib
+
+  def refuse_duplicates(pairs):
+    seen = {}
+    for key, value in pairs:
+      if key in seen:
+        raise InputError(f"{path} key", key, "each key once in an object (this one is given "
+                         "twice: which would count?)")
+      seen[key] = value
+    return seen
+
+  def refuse_constant(name):
+    raise InputError(f"{path} value", name, "a finite number (JSON has no NaN or Infinity)")
+
+  try:
+    text = data.decode("utf-8")
+    if path.endswith(".toml"):
+      return tomllib.loads(text)
+    return json.loads(text, object_pairs_hook=refuse_duplicates, parse_constant=refuse_constant)
+  except RecursionError:
+    raise InputError("--preset", path, "a preset file nested no deeper than its settings (this "
+                     "one is nested too deep to read)") from None
+  except (UnicodeDecodeError, ValueError) as err:
+    if isinstance(err, InputError):
+      raise
+    raise InputError("--preset", path, f"a JSON or TOML preset file ({err})") from None
+
+
+def _preset_row(path: str, key, entry) -> tuple[str, str, str]:
+  """(key, value as text, source) of one setting of a preset file, or an InputError naming it."""
+  if not (isinstance(entry, dict) and "value" in entry and isinstance(entry.get("source"), str)
+          and entry["source"].strip()):
+    raise InputError(f"{path} settings.{key}", entry, "an object {\"value\": VALUE, "
+                     "\"source\": TEXT} (every setting says where it comes from)")
+  extra = sorted(set(entry) - set(_SETTING_KEYS))
+  if extra:  # a "unit" would be ignored: the field's unit is in its name (fesmj list)
+    raise InputError(f"{path} settings.{key}.{extra[0]}", entry[extra[0]],
+                     "no such key: a setting has only value and source (its unit is the "
+                     "field's own, in its name: fesmj list)")
+  value = entry["value"]
+  if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+    raise InputError(f"{path} settings.{key}.value", value, "a number or a text")
+  if str(key).startswith("model."):
+    raise InputError(f"{path} settings.{key}", value, "a setting of the knee: "
+                     "model.* is a run's model of it for its controller (fesmj run --set)")
+  # A JSON or TOML number is already a number; its repr is read back as the same double.
+  return str(key), value if isinstance(value, str) else repr(value), entry["source"]
