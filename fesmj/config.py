@@ -8,7 +8,8 @@ controller (:class:`ControllerSpec`: a name and its ``ctrl.*`` settings, built b
 (:func:`split_overrides`) and validates them once; ``fesmj run``, ``compare``, ``sweep`` and
 ``render`` consume the record. :meth:`RunConfig.to_json` is its serialisation (the ``run`` entry
 of ``config.json``) and :meth:`RunConfig.from_json` reads it back: ``fesmj run --config
-config.json`` reproduces the run bit for bit (tested).
+config.json`` (:func:`read_config_json`) reproduces the run bit for bit (tested), or refuses a
+config.json with a key missing, of another command or of a newer fesmj.
 
 The loop's profile (``--profile``, :mod:`fesmj.profiles`) is a set of dotted settings applied
 before the user's; the sensor (``sensor.*``, :class:`fesmj.sensors.SensorParams`) and its noise
@@ -19,7 +20,8 @@ inverse-model feedforward, then works on the plant's parameters with those chang
 patient whose parameters were identified, not known.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
-:mod:`fesmj.sensors`, :mod:`fesmj.profiles`, :mod:`fesmj.presets`.
+:mod:`fesmj.sensors`, :mod:`fesmj.profiles`, :mod:`fesmj.presets`, :mod:`fesmj.loop.records`
+(the step cap).
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 
 __all__ = ["parse_override_args", "split_overrides", "RunConfig", "ControllerSpec",
-           "ScenarioSpec", "SolverOptions", "SECTIONS"]
+           "ScenarioSpec", "SolverOptions", "SECTIONS", "read_config_json"]
 
 #: The ``--set`` sections that are not plant fields.
 SECTIONS = ("stim", "scenario", "ctrl", "sensor", "model")
@@ -233,33 +235,145 @@ class RunConfig:
 
   @classmethod
   def from_json(cls, data: Mapping[str, Any]) -> "RunConfig":
-    """The record :meth:`to_json` wrote; raises InputError naming what is missing or wrong."""
+    """The record :meth:`to_json` wrote; raises InputError naming what is missing or wrong.
+    Every key :meth:`to_json` writes must be there (a missing one is refused, naming it, not
+    filled with a default: the paper's or the ideal loop's is not the run's), and no other."""
     from fesmj.presets import PRESETS
+    from fesmj.profiles import PROFILES
     from fesmj.records import from_plain
     from fesmj.sensors import SensorParams
     from fesmj.stimulator import StimulationParams
+    _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model"))
+    ctrl, scen = data["controller"], data["scenario"]
+    _check_keys(ctrl, "run.controller", ("name", "overrides"))
+    _check_keys(scen, "run.scenario", ("name", "overrides", "reference_csv", "duration_s",
+                                       "reference_sha256"))
+    _check_keys(data["solver"], "run.solver", tuple(f.name for f in
+                                                    dataclasses.fields(SolverOptions)))
+    _check_record_every(data["solver"]["record_every"])
+    if ("preset_file" in data) != ("preset_sha256" in data):  # the file is checked by its digest
+      raise InputError("config.json run", "one of preset_file and preset_sha256", "both or none")
+    if not isinstance(data["preset"], str) or data["preset"] not in PRESETS:
+      raise InputError("run.preset", data["preset"], f"one of {', '.join(PRESETS)}")
+    if data["profile"] is not None and (not isinstance(data["profile"], str)
+                                        or data["profile"] not in PROFILES):
+      raise InputError("config.json run.profile", data["profile"],
+                       f"null or one of {', '.join(PROFILES)}")
+    seed = data["seed"]
+    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+      raise InputError("config.json run.seed", seed, "an integer >= 0")
     try:
-      ctrl, scen = data["controller"], data["scenario"]
-      if data["preset"] not in PRESETS:
-        raise InputError("run.preset", data["preset"], f"one of {', '.join(PRESETS)}")
-      return cls(preset=data["preset"], plant=from_plain(PlantParams(), data["plant"]),
-                 stimulation=from_plain(StimulationParams(), data["stimulation"]),
+      return cls(preset=data["preset"],
+                 plant=from_plain(PlantParams(), data["plant"], complete=True,
+                                  where="config.json run.plant"),
+                 stimulation=from_plain(StimulationParams(), data["stimulation"], complete=True,
+                                        where="config.json run.stimulation"),
                  controller=ControllerSpec(ctrl["name"], _pairs(ctrl["overrides"],
                                                                 "run.controller.overrides")),
                  scenario=ScenarioSpec(scen["name"], _pairs(scen["overrides"],
                                                             "run.scenario.overrides"),
                                        scen["reference_csv"], scen["duration_s"],
-                                       scen.get("reference_sha256")),
+                                       scen["reference_sha256"]),
                  solver=SolverOptions(**data["solver"]),
                  overrides=_pairs(data["overrides"], "run.overrides"),
-                 sensor=from_plain(SensorParams(), data.get("sensor", {})),
-                 seed=data.get("seed", 0), profile=data.get("profile"),
+                 sensor=from_plain(SensorParams(), data["sensor"], complete=True,
+                                   where="config.json run.sensor"),
+                 seed=seed, profile=data["profile"],
                  preset_file=data.get("preset_file"), preset_sha256=data.get("preset_sha256"),
                  model=(None if data.get("model") is None
-                        else from_plain(PlantParams(), data["model"])))
+                        else from_plain(PlantParams(), data["model"], complete=True,
+                                        where="config.json run.model")))
     except (KeyError, TypeError, AttributeError) as err:
       raise InputError("config.json run", type(err).__name__ + f" {err}",
                        "the 'run' entry fesmj run --out wrote") from None
+
+
+#: The keys of the ``run`` entry that :meth:`RunConfig.to_json` always writes.
+_RUN_KEYS = ("preset", "plant", "stimulation", "controller", "scenario", "solver", "overrides",
+             "sensor", "seed", "profile")
+
+
+def _check_keys(data: Any, where: str, required: tuple[str, ...],
+                optional: tuple[str, ...] = ()) -> None:
+  """Refuses ``data`` unless it is an object with every ``required`` key and no key but these
+  and ``optional`` (named as ``config.json WHERE``)."""
+  if not isinstance(data, Mapping):
+    raise InputError(f"config.json {where}", data, "an object, as fesmj run --out writes it")
+  missing = [k for k in required if k not in data]
+  if missing:
+    raise InputError(f"config.json {where}", f"without {missing[0]}", "every key fesmj run "
+                     "--out writes (a missing one is not filled with a default, which may not be "
+                     "the run's)")
+  unknown = sorted(set(data) - set(required) - set(optional))
+  if unknown:
+    raise InputError(f"config.json {where}.{unknown[0]}", data[unknown[0]],
+                     f"a key of {where}: {', '.join(required + optional)}")
+
+
+def _check_record_every(value: Any) -> None:
+  """``record_every`` of a read-back record: a whole number of steps, at most the most steps one
+  run takes (a larger one keeps nothing but the first and the last state)."""
+  from fesmj.loop.records import MAX_PHYSICS_STEPS
+  if not (isinstance(value, int) and not isinstance(value, bool)
+          and 1 <= value <= MAX_PHYSICS_STEPS):
+    raise InputError("config.json run.solver.record_every", value,
+                     f"a whole number of physics steps from 1 to {MAX_PHYSICS_STEPS:,} (the most "
+                     "one run takes)")
+
+
+def read_config_json(path: str) -> "RunConfig":
+  """The run record of a ``config.json`` that ``fesmj run --out`` wrote (``fesmj run --config
+  PATH``). Refused, in one line naming what: a file that is not one; a config.json of another
+  command (``fesmj optimal``'s replay of an optimised sequence, ``fesmj compare``'s): the
+  record would run its closed-loop controller instead, so the line says what to run; one that
+  a newer fesmj wrote (it may record what this version does not rerun as it ran); and any key
+  missing or wrong (:meth:`RunConfig.from_json`)."""
+  import json
+  import shlex
+  try:
+    with open(path, encoding="utf-8") as f:
+      data = json.load(f)
+  except (OSError, ValueError) as err:
+    raise InputError("--config", path, f"a config.json written by fesmj run --out ({err})") \
+        from None
+  if not isinstance(data, dict) or not isinstance(data.get("run"), dict):
+    raise InputError("--config", path, "a config.json with a 'run' entry, as fesmj run --out "
+                     "writes")
+  command = data.get("command")
+  if "sequence" in data or not (isinstance(command, list) and command[:2] == ["fesmj", "run"]):
+    rerun = (shlex.join(command) if isinstance(command, list)
+             and all(isinstance(c, str) for c in command) else "the command that wrote it")
+    what = ("fesmj optimal's open-loop replay of an optimised sequence, which --config would "
+            "not replay (it would run the record's closed-loop controller)"
+            if "sequence" in data or data.get("controller") == "optimal"
+            else f"{' '.join(rerun.split()[:2])}'s, not fesmj run's")
+    raise InputError("--config", path, f"the config.json of a fesmj run: this one is {what}; "
+                     f"rerun it with: {rerun}")
+  _check_version(data.get("versions"), path)
+  return RunConfig.from_json(data["run"])
+
+
+def _check_version(versions: Any, path: str) -> None:
+  """Refuses a config.json that names no fesmj version, or a newer one than this."""
+  import re
+
+  import fesmj
+  written = versions.get("fesmj") if isinstance(versions, Mapping) else None
+
+  def number(text):
+    match = re.fullmatch(r"([0-9]+(?:\.[0-9]+)*)(?:[.+-]?[A-Za-z].*)?", text)
+    return tuple(int(p) for p in match.group(1).split(".")) if match else None
+
+  parsed = number(written) if isinstance(written, str) else None
+  if parsed is None:
+    raise InputError(f"{path} versions.fesmj", written, "the version of fesmj that wrote it, "
+                     "such as 0.1.0 (fesmj run --out records it)")
+  ours = number(fesmj.__version__)
+  width = max(len(parsed), len(ours))
+  if parsed + (0,) * (width - len(parsed)) > ours + (0,) * (width - len(ours)):
+    raise InputError(f"{path} versions.fesmj", written, f"a config.json of fesmj "
+                     f"{fesmj.__version__} or earlier, this fesmj's (a newer one may record what "
+                     f"this one would not rerun as it ran: rerun it with fesmj {written})")
 
 
 #: The key under which :func:`_preset_settings` hands back a preset file's base preset.

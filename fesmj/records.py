@@ -215,23 +215,30 @@ def plain(value: Any) -> Any:
   return value
 
 
-def from_plain(template: Any, data: Mapping[str, Any]) -> Any:
+def from_plain(template: Any, data: Mapping[str, Any], *, complete: bool = False,
+               where: str | None = None) -> Any:
   """The record of ``template``'s type that :func:`plain` wrote as ``data`` (nested records
-  and enums rebuilt, every field validated); a field missing from ``data`` keeps the template's
-  value, an unknown one is an InputError."""
+  and enums rebuilt, every field validated); an unknown field is an InputError, and so is a
+  missing one with ``complete`` (a record read back must say every value: a default filled in
+  may not be the one it had), named as ``where`` (default: the type's name) and its path."""
   names = {f.name for f in dataclasses.fields(template)}
+  where = where or type(template).__name__
   if not isinstance(data, Mapping):
-    raise InputError(type(template).__name__, data, f"an object with the fields of "
-                     f"{type(template).__name__}")
+    raise InputError(where, data, f"an object with the fields of {type(template).__name__}")
   unknown = sorted(set(data) - names)
   if unknown:
     raise InputError(f"{type(template).__name__}.{unknown[0]}", data[unknown[0]],
                      f"a field of {type(template).__name__}: {', '.join(sorted(names))}")
+  missing = [f.name for f in dataclasses.fields(template) if f.name not in data]
+  if complete and missing:
+    raise InputError(where, f"without {missing[0]}", f"every field of {type(template).__name__}"
+                     " as fesmj wrote it (a missing one is not filled with a default, which may "
+                     "not be the value the record had)")
   changes = {}
   for name, raw in data.items():
     current = getattr(template, name)
     if dataclasses.is_dataclass(current):
-      changes[name] = from_plain(current, raw)
+      changes[name] = from_plain(current, raw, complete=complete, where=f"{where}.{name}")
     elif isinstance(current, enum.Enum):
       try:
         changes[name] = type(current)(raw)

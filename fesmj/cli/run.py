@@ -146,21 +146,12 @@ _RUN_OPTIONS = (("scenario", None), ("reference", None), ("overrides", []), ("du
 
 
 def _read_config(args):
-  """The run record of ``--config FILE`` (:meth:`fesmj.config.RunConfig.from_json`)."""
-  import json
-
-  from fesmj.config import RunConfig
+  """The run record of ``--config FILE`` (:func:`fesmj.config.read_config_json`)."""
+  from fesmj.config import read_config_json
   given = [name for name, default in _RUN_OPTIONS if getattr(args, name) != default]
   if args.controller is not None:
     given.append("controller")
   if given:
     raise InputError("--config", args.config, f"alone: it defines the whole run (also given: "
                      f"{', '.join('--' + g.replace('_', '-') for g in given)})")
-  try:
-    data = json.loads(open(args.config, encoding="utf-8").read())
-  except (OSError, ValueError) as err:
-    raise InputError("--config", args.config, f"a config.json written by fesmj run --out ({err})")
-  if not isinstance(data, dict) or not isinstance(data.get("run"), dict):
-    raise InputError("--config", args.config, "a config.json with a 'run' entry, as fesmj run "
-                     "--out writes")
-  return RunConfig.from_json(data["run"])
+  return read_config_json(args.config)
