@@ -136,17 +136,30 @@ def test_compiled_loop_only_where_it_applies():
   assert not fastloop.supports(levant, "mujoco", None)
 
 
-def test_compiled_twin_stops_at_the_joint_range_like_the_python_twin():
-  from fesmj.tracking import run_tracking
+@pytest.mark.parametrize("step_s", [0.0213, 0.0934, 0.1382, 0.2011])
+def test_compiled_twin_stops_at_the_joint_range_like_the_python_twin(paper_plant, stim, step_s):
+  # Aggressive gains throw the twin out of its range some 0.16 s after a step at step_s; the
+  # step counts of these exits (1832, 2552, 3000, 3630) include ones where n h + h and
+  # (n + 1) h differ in the last bit (2552, 3630): both loops must report (n + 1) h.
+  import controllers
+  from fesmj.scenarios.references import StepReference
   errors = []
-  for fast in (False, True):
+  for path in ("plain", "compiled"):
+    ctrl = controllers.make_controller("hosm", {"max_rate_per_s": 200, "xi_q": 0.6,
+                                                "xi_h": 0.6}, stim=stim)
+    loop = ClosedLoop(ctrl, StepReference(holds=((step_s, 3.0, 130.0),)))
     with pytest.raises(fesmj.JointRangeExceeded) as info:
-      run_tracking("steps", backend="analytic", fast=fast, duration_s=3.0,
-                   overrides={"ctrl.max_rate_per_s": "200", "ctrl.xi_q": "0.6",
-                              "ctrl.xi_h": "0.6"})
+      fesmj.simulate(paper_plant, stim, loop, duration_s=1.0, backend="analytic",
+                     acceleration=path)
     errors.append(info.value)
-  assert errors[0].time_s == errors[1].time_s and errors[0].state == errors[1].state
-  assert str(errors[0]) == str(errors[1])
+  h = paper_plant.timestep_s
+  steps = round(errors[0].time_s / h)
+  assert errors[0].time_s == errors[1].time_s == steps * h
+  assert 0.1 < errors[0].time_s - step_s < 0.3
+  assert errors[0].state == errors[1].state and str(errors[0]) == str(errors[1])
+  assert np.array_equal(errors[0].partial.angle_rad, errors[1].partial.angle_rad)
+  assert not paper_plant.params.range_rad[0] <= errors[0].state["theta"] <= (
+      paper_plant.params.range_rad[1])
 
 
 def test_compiled_loop_stops_with_time_state_and_partial_result(tmp_path, monkeypatch):

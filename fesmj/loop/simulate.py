@@ -220,10 +220,13 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
                                  state=dict(zip(analytic.STATE_NAMES, x)),
                                  partial=partial())
       if backend is Backend.ANALYTIC and not lo <= x_next[4] <= hi:
+        # The time of the state outside the range, (n + 1) h from the step count as the
+        # compiled loop computes it (fesmj.loop.fast): t + h differs from it in the last bit
+        # for many step counts (at h = 1e-4 s, n = 934 or 2010 among others).
         raise JointRangeExceeded(
             f"knee angle {math.degrees(x_next[4]):.4g} deg left the joint range "
             f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg; the analytic twin has no "
-            "joint-limit model, choose a scenario that stays inside", time_s=t + h,
+            "joint-limit model, choose a scenario that stays inside", time_s=(n + 1) * h,
             state=dict(zip(analytic.STATE_NAMES, x_next)), partial=partial())
       x = x_next
       if progress is not None and n % 1000 == 999:
