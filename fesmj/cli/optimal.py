@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from fesmj.cli.options import (add_length_options, add_loop_options, add_overrides, claimed,
-                               loop_overrides, report_result)
+                               int_arg, loop_overrides, report_result)
 from fesmj.errors import InputError
 
 __all__ = ["add_parser", "run"]
@@ -37,7 +37,11 @@ def add_parser(sub) -> None:
   add_overrides(opt, "override a parameter: opt.* (the problem: opt.charge_weight, "
                      "opt.period_s, opt.step_s, ...), smooth.* (the smoothing widths), stim.*, "
                      "scenario.*, or a plant field (repeatable)")
-  add_loop_options(opt)
+  # No --sensor: the sequence is replayed open loop, no sensor is read (the option would be
+  # ignored). --seed stays: it seeds the noise of a profile's sensor in the recorded columns.
+  add_loop_options(opt, sensor=False)
+  opt.add_argument("--seed", type=int_arg("--seed", "an integer >= 0"), default=0,
+                   help="seed of the recorded sensor noise of a profile's sensor (default 0)")
   add_length_options(opt)
   opt.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
   opt.add_argument("--out", default=None, metavar="DIR",
@@ -57,6 +61,7 @@ def run(args) -> int:
   from fesmj.outputs.run_files import write_run_outputs
 
   overrides = loop_overrides(args, parse_override_args(args.overrides))
+  _refuse_what_optimal_ignores(args.scenario, overrides)
   overrides, options, smoothing = split_options(overrides)
   with claimed(args.out):
     config = RunConfig.parse(overrides, preset=args.preset, controller="hosm",
@@ -70,6 +75,23 @@ def run(args) -> int:
     run = result.run
     return report_result(args, run.metrics, lambda: _print_summary(run.metrics),
                          lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+
+
+def _refuse_what_optimal_ignores(scenario: str | None, overrides: dict) -> None:
+  """Refuses the settings fesmj optimal would accept and not use, and a scenario it has not,
+  each in words of its own options (no --reference, no controller, no sensor)."""
+  from fesmj.scenarios.tracking import SCENARIOS
+  if scenario is not None and scenario not in SCENARIOS:
+    raise InputError("scenario", scenario, f"one of {', '.join(SCENARIOS)} (fesmj optimal "
+                     "takes a named scenario)")
+  for key, value in overrides.items():
+    if key.startswith("ctrl."):
+      raise InputError(key, value, "no ctrl.* setting with fesmj optimal: it runs no controller "
+                       "(opt.* sets the problem, opt.period_s the ideal stimulator's control "
+                       "period)")
+    if key.startswith("sensor."):
+      raise InputError(key, value, "no sensor.* setting with fesmj optimal: its sequence is "
+                       "replayed open loop and reads no sensor")
 
 
 def _print_summary(m) -> None:
