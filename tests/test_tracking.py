@@ -46,12 +46,23 @@ def test_steps_analytic_twin_agrees_with_mujoco(steps_mujoco, steps_analytic):
 
 
 def test_steps_sliding_variable_reaches_zero_after_each_step(steps_mujoco):
-  # Paper Fig. 6(b): finite-time convergence of s in about 1 s; here |s| falls below 0.1 rad/s
-  # (1% of the step's jump lambda * 40 deg = 7 rad/s) within 1.5 s of every step.
+  # Paper Fig. 6(b): finite-time convergence of s in about 1 s. After each step s jumps by
+  # lambda * 40 deg = 7 rad/s, keeps its sign while it falls (the reaching phase along
+  # g(s), MODEL.md section 6) until |s| < 0.1 rad/s within 1.5 s (measured 0.26-0.38 s), and
+  # from 1.5 s after the step to the next one stays near zero, where the discrete law's limit
+  # cycle keeps it (measured: at most 0.50 rad/s, RMS at most 0.35 rad/s). A single zero
+  # crossing of a still large s, or a late overshoot, fails it.
   t, s = steps_mujoco.sim.time_s, steps_mujoco.sliding
-  for step in steps_mujoco.metrics["step_times_s"]:
-    window = (t > step) & (t < step + 1.5)
-    assert np.abs(s[window]).min() < 0.1
+  steps = steps_mujoco.metrics["step_times_s"]
+  for step, end in zip(steps, steps[1:] + [t[-1]]):
+    window = (t > step) & (t < end)
+    tw, sw = t[window], s[window]
+    assert abs(sw[0]) > 6.0  # the jump
+    first = int(np.argmax(np.abs(sw) < 0.1))
+    assert abs(sw[first]) < 0.1 and tw[first] - step <= 1.5
+    assert np.all(np.sign(sw[:first]) == np.sign(sw[0]))
+    held = sw[tw >= step + 1.5]
+    assert np.abs(held).max() < 1.0 and math.sqrt(np.mean(held ** 2)) < 0.5
 
 
 @pytest.mark.slow
