@@ -164,3 +164,27 @@ def test_the_device_grid_rounding_keeps_the_replay_near_the_continuous_optimum()
   assert m["clipped_commands"] == 0  # the device delivers the rounded sequence as it is
   # measured: the replay within 0.01 deg RMS of the optimiser's prediction (1.02 deg)
   assert abs(m["rms_error_deg"] - m["optimal"]["predicted_rms_error_deg"]) < 0.5
+
+
+@pytest.mark.slow  # about 10 s: CasADi builds and IPOPT solves, two replays
+def test_cli_optimal_marks_an_unconverged_optimum_loudly_and_exits_5(tmp_path, capsys):
+  # IPOPT stopped at its iteration limit: the outputs as usual, "converged": false with the
+  # status, one line on stderr, exit status 5 (docs/manual.md).
+  from fesmj.cli.main import main
+  from fesmj.cli.optimal import UNCONVERGED_STATUS
+  out = tmp_path / "run"
+  status = main(["optimal", "steps", "--preset", "paper", "--duration-s", "0.3",
+                 "--set", "opt.period_s=0.05", "--set", "opt.step_s=0.01",
+                 "--set", "opt.max_iterations=3", "--json", "--out", str(out)])
+  captured = capsys.readouterr()
+  assert status == UNCONVERGED_STATUS == 5
+  metrics = json.loads(captured.out)
+  o = metrics["optimal"]
+  assert o["converged"] is False and o["ipopt_status"] == "Maximum_Iterations_Exceeded"
+  assert o["ipopt_iterations"] == 3
+  assert json.loads((out / "metrics.json").read_text()) == metrics  # the outputs are kept
+  lines = captured.err.strip().splitlines()
+  assert len(lines) == 1 and "Traceback" not in captured.err
+  assert lines[0].startswith("fesmj optimal: NOT CONVERGED: IPOPT stopped with "
+                             "Maximum_Iterations_Exceeded after 3 iterations")
+  assert f"{metrics['rms_error_deg']:.3f} deg RMS is not the limit" in lines[0]

@@ -61,7 +61,8 @@ def _build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
   """Entry point; returns the exit status (0 ok, 2 bad input, 3 simulation failed, 4 cannot
-  render, 130 interrupted, 141 stdout closed by its reader before the output was printed)."""
+  render, 5 fesmj optimal's IPOPT did not converge (outputs kept), 130 interrupted, 141 stdout
+  closed by its reader before the output was printed)."""
   try:
     parser = _build_parser()  # imports MuJoCo and the controllers: an interrupt may land here
     try:

@@ -73,8 +73,9 @@ def run(args) -> int:
     result = optimal_run(config, options, smoothing,
                          command=["fesmj", "optimal", *sys.argv[2:]])
     run = result.run
-    return report_result(args, run.metrics, lambda: _print_summary(run.metrics),
-                         lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+    return _unless_unconverged(report_result(
+        args, run.metrics, lambda: _print_summary(run.metrics),
+        lambda: write_run_outputs(run, args.out, plot=not args.no_plots)), run.metrics)
 
 
 def _refuse_what_optimal_ignores(scenario: str | None, overrides: dict) -> None:
@@ -101,10 +102,29 @@ def _print_summary(m) -> None:
   print(f"  replayed RMS error: {m['rms_error_deg']:.3f} deg on {m['backend']}, "
         f"{m['rms_error_other_backend_deg']:.3f} deg on {m['other_backend']}; the optimiser's "
         f"prediction {o['predicted_rms_error_deg']:.3f} deg")
-  print(f"  IPOPT: {o['ipopt_status']} after {o['ipopt_iterations']} iterations, "
+  print(f"  IPOPT: {o['ipopt_status']} ({'converged' if o['converged'] else 'NOT converged'}) "
+        f"after {o['ipopt_iterations']} iterations, "
         f"{o['solve_s']:.1f} s; KKT stationarity {o['kkt_stationarity']:.2e}, constraints "
         f"{o['kkt_constraint_violation']:.2e}")
   i, q = m["max_current_ma"], m["charge_mc"]
   print(f"  peak current: quadriceps {i['quadriceps']:.1f} mA, hamstrings {i['hamstrings']:.1f} "
         f"mA; charge: quadriceps {q['quadriceps']:.3f} mC, hamstrings {q['hamstrings']:.3f} mC",
         flush=True)
+
+#: The exit status of an optimum IPOPT did not converge to (its outputs written as usual).
+UNCONVERGED_STATUS = 5
+
+
+def _unless_unconverged(status: int, m: dict) -> int:
+  """``status``, or :data:`UNCONVERGED_STATUS` with one line on stderr when IPOPT stopped
+  before a KKT point (an iteration limit, a restoration failure): its replayed error is then
+  that of the last sequence it had, an upper bound on the loop's limit, not the limit
+  (docs/optimal.md). The metrics say ``"converged": false`` and the status beside it."""
+  o = m["optimal"]
+  if status != 0 or o["converged"]:
+    return status
+  print(f"fesmj optimal: NOT CONVERGED: IPOPT stopped with {o['ipopt_status']} after "
+        f"{o['ipopt_iterations']} iterations; the replayed {m['rms_error_deg']:.3f} deg RMS is "
+        "not the limit, only an upper bound on it (outputs kept, \"converged\": false; exit "
+        f"status {UNCONVERGED_STATUS})", file=sys.stderr, flush=True)
+  return UNCONVERGED_STATUS
