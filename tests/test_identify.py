@@ -108,7 +108,12 @@ def test_slow_mujoco_at_the_mjcf_step_with_noise_recovers_the_multisine_paramete
 
 
 def test_a_parameter_the_recording_cannot_inform_is_reported_not_identifiable(tmp_path, capsys):
-  path = _record(tmp_path, "isometric_timing")  # quadriceps only: the hamstrings never act
+  # Quadriceps only: the hamstrings never act. Only F0 differs from the start, so that the model
+  # explains the recording (four other parameters held wrong would leave a residual far above
+  # the noise, and then nothing is identifiable: tests/test_identify_trust.py).
+  path = tmp_path / "isometric_timing.csv"
+  assert main(["record", "isometric_timing", str(path), "--set",
+               "quadriceps.max_force_n=1200.0"]) == 0
   out = _identify_json(capsys, str(path), "--fit", "quadriceps.max_force_n,hamstrings.max_force_n")
   ham = out["estimates"]["hamstrings.max_force_n"]
   assert ham["identifiable"] is False and ham["ci95"] is None

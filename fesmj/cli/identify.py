@@ -134,7 +134,8 @@ class _SignalStop:
 def _summary(ident) -> None:
   fit = ident.fit
   print(f"fesmj identify: {len(ident.recordings)} recording(s), {len(fit.estimates)} "
-        f"parameter(s), {fit.evaluations} simulations on {ident.backend}")
+        f"parameter(s), {fit.evaluations} simulations on {ident.backend}, from preset "
+        f"{ident.preset or 'paper'}")
   for e in fit.estimates:
     ci = "[{:.6g}, {:.6g}]".format(*e.ci95) if e.ci95 is not None else "[-inf, inf]"
     flags = ("" if e.identifiable else "  NOT IDENTIFIABLE") + ("  AT BOUND" if e.at_bound

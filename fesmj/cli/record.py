@@ -54,7 +54,8 @@ def run(args) -> int:
   from fesmj.identify.recording import recording_bytes
   from fesmj.outputs.files import atomic_write
   settings = parse_override_args(args.overrides)
-  check_settings(args.protocol, settings)  # none the protocol would ignore reaches the header
+  # None the protocol would ignore reaches the header, from --set or the preset file alike.
+  check_settings(args.protocol, settings, preset=args.preset)
   overrides = {"sensor.kind": args.sensor, **settings}
   if args.backend not in BACKENDS:
     raise InputError("--backend", args.backend, f"one of {', '.join(BACKENDS)}")

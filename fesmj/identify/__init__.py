@@ -6,6 +6,8 @@ recordings of a known knee (``fesmj record``).
   stimulation replayed on the MuJoCo model or the twin; isometric knees on the muscle law).
 * :mod:`fesmj.identify.fit`: bounded least squares, 95 % intervals, correlations,
   identifiability.
+* :mod:`fesmj.identify.intervals`: the covariance, the 95 % quantile, and whether the model
+  explains the recordings (the residual against the noise their headers state).
 * :mod:`fesmj.identify.protocols`: recordings of protocols simulated by fesmj, with noise.
 * :mod:`fesmj.identify.report`: :func:`identify` and the preset file, figure and report it
   writes.

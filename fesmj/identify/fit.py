@@ -24,17 +24,22 @@ one width below its start (z = (x + w) / w, so z = 1 at the start): a relative s
 divided by its noise SD (the recording's header, else estimated from a first fit's residual, then
 refitted: a two-stage weighted fit).
 
-Intervals (the linearised model at the optimum, as ``mujoco.sysid`` and ``curve_fit`` give
-them): cov = s^2 (J^T J)^-1, s^2 = |r|^2 / (m - n), 95 % interval x +- t(0.975, m - n) sd.
-Identifiability: a parameter that changes no sample (its forward difference at the start leaves
-every prediction as it was) is held at its start, with an infinite interval; then from the
-singular values of J with unit-norm columns: a direction with a singular value below 1e-8 of the
-largest is not informed at all, and every parameter it involves (weight > 0.1) has an infinite
-interval; a parameter is reported identifiable when its 95 % half-width is below
+Intervals: cov = s^2 (J^T J)^-1, x +- t(0.975, m - n) sd (:mod:`fesmj.identify.intervals`,
+which also says whether the model explains the recordings). Identifiability: a parameter that
+changes no sample (its forward difference at the start leaves every prediction as it was) is
+held at its start, with an infinite interval, as is one in a direction J does not inform
+(:func:`~fesmj.identify.intervals.covariance`); a parameter is reported identifiable when its
+95 % half-width is below
 :data:`IDENTIFIABLE_REL_CI` of its value. A trial point where the simulation diverges counts as
 a residual of :data:`DIVERGED_RESIDUAL` per sample, which the solver steps back from. A
 parameter within 1e-6 of a bound (relative) or held there by the solver is ``at_bound``; pairs
 correlated above :data:`CORRELATION_WARNING` are warned of.
+
+A trial point the record refuses (a cross-field check between two fitted parameters, such as
+Q_th < Q_sat, which the per-key bounds cannot express) counts as a diverged one: the solver
+steps back. When one of the forward differences at the optimum was refused, the optimum lies
+on that constraint: the parameter stepped is ``at_bound`` with no interval (its column of J is
+dropped: the linearised model does not hold across the constraint), and the fit says so.
 
 May use: :mod:`fesmj.identify`, :mod:`fesmj.config`, :mod:`fesmj.records`, :mod:`fesmj.plant`,
 :mod:`fesmj.stimulator`, scipy, numpy.
@@ -102,12 +107,18 @@ class FitResult:
   predictions: dict
   evaluations: int
   message: str
+  #: {recording: {channel: residual RMS / the noise SD its header states}} where it states one.
+  residual_to_noise: dict = dataclasses.field(default_factory=dict)
+  #: False when a residual exceeds the stated noise (:mod:`fesmj.identify.intervals`).
+  explains_recordings: bool = True
 
   def as_json(self) -> dict:
     corr = [[None if not math.isfinite(v) else float(v) for v in row] for row in self.correlation]
     return dict(estimates={e.key: e.as_json() for e in self.estimates},
                 residual_rms=self.residual_rms, correlation=corr, warnings=list(self.warnings),
-                noise_sd=self.noise_sd, evaluations=self.evaluations, message=self.message)
+                noise_sd=self.noise_sd, evaluations=self.evaluations, message=self.message,
+                residual_to_noise=self.residual_to_noise,
+                explains_recordings=self.explains_recordings)
 
   @property
   def values(self) -> dict[str, float]:
@@ -193,7 +204,7 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
     progress: called with the number of simulations run so far, after each.
   """
   from scipy.optimize import least_squares
-  from scipy.stats import t as student_t
+  from fesmj.identify.intervals import covariance, half_width_95, residual_to_noise
   keys = list(dict.fromkeys(keys))
   if not keys:
     raise InputError("--fit", "", "at least one KEY")
@@ -234,6 +245,7 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
     return {id(r): predict(r, config) for r in recordings}
 
   size = sum(len(r.time_s) for r, _ in channels)
+  refused = []  # (z, message) of each trial point the record refused
 
   def residual(z, sd):
     try:
@@ -244,6 +256,13 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
       # A trial point where the knee diverges (a rate so fast that the fixed step is unstable,
       # the twin leaving the joint range): a residual far above any fit's, so that the solver
       # rejects the step and shrinks its trust region [choice].
+      return np.full(size, DIVERGED_RESIDUAL)
+    except InputError as err:
+      if count[0] == 1:  # the start itself is refused: the user's input, say so
+        raise
+      # A value the solver tried broke a check between parameters (Q_th < Q_sat): not the
+      # user's input, a point outside the feasible set, which the solver steps back from.
+      refused.append((np.array(z, dtype=float), str(err)))
       return np.full(size, DIVERGED_RESIDUAL)
     return np.concatenate([(pred[id(r)][c] - r.measured[c]) / sd[(id(r), c)]
                            for r, c in channels])
@@ -290,32 +309,51 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
   if np.all(result.fun == DIVERGED_RESIDUAL):
     raise InputError("--fit", ",".join(keys), "parameters at which the knee can replay the "
                      "recordings (the fit ended where the simulation diverges: give --bound)")
+  # A forward difference at the optimum that the record refused: the optimum lies on a
+  # constraint between parameters. That column of J is a jump to DIVERGED_RESIDUAL, not a
+  # derivative (it would give an interval of nothing): drop it.
+  against = np.zeros(len(keys), dtype=bool)
+  constraint = {}
+  probe = 2 * steps * np.maximum(np.abs(z), 1.0)
+  for z_refused, message in refused:
+    moved = z_refused != z
+    if moved.any() and np.all(np.abs(z_refused - z) <= probe):
+      for i in np.flatnonzero(moved):
+        against[i] = True
+        constraint.setdefault(i, message)
+  jac = np.where(against, 0.0, jac)
   m, n = result.fun.size, len(keys)
   dof = max(m - n, 1)
   s2 = float(result.fun @ result.fun) / dof
-  cov, informed = _covariance(jac, s2)
+  cov, informed = covariance(jac, s2)
   cov = cov * np.outer(scale, scale)
   sd_x = np.sqrt(np.maximum(np.diag(cov), 0.0))
   sd_x[~informed] = math.inf
-  t95 = float(student_t.ppf(0.975, dof))
   pred = predictions(z)
-  estimates, warnings = [], []
+  ratios, explained, warnings = residual_to_noise(recordings, channels, pred)
+  estimates = []
   for i, key in enumerate(keys):
-    half = t95 * sd_x[i]
-    ok = bool(math.isfinite(half) and half < IDENTIFIABLE_REL_CI * abs(x[i]))
+    half = half_width_95(sd_x[i], dof)
+    ok = bool(math.isfinite(half) and half < IDENTIFIABLE_REL_CI * abs(x[i]) and explained)
     near = 1e-6 * (max(abs(x[i]), 1e-12) if start[i] != 0 else scale[i])
-    at_bound = bool(active[i] != 0 or x[i] - lo[i] <= near or hi[i] - x[i] <= near)
+    at_bound = bool(active[i] != 0 or x[i] - lo[i] <= near or hi[i] - x[i] <= near
+                    or against[i])
+    # No interval where the model does not explain the recordings: it would be the noise's
+    # interval around a fit to something else.
     estimates.append(Estimate(key, float(x[i]), (float(x[i] - half), float(x[i] + half))
-                              if math.isfinite(half) else None, float(sd_x[i]), ok, at_bound,
+                              if math.isfinite(half) and explained else None, float(sd_x[i]), ok, at_bound,
                               _field(key)["unit"], float(start[i]), (float(lo[i]), float(hi[i]))))
-    if not free[i]:
+    if against[i]:
+      warnings.append(f"{key}: against a constraint between the fitted parameters (a step "
+                      f"from the optimum is refused: {constraint[i]}); no interval")
+    elif not free[i]:
       warnings.append(f"{key}: not identifiable from these recordings (no sample depends on "
                       "it; held at its starting value)")
-    elif not ok:
+    elif not ok and explained:
       width = "infinite" if not math.isfinite(half) else f"+-{100 * half / abs(x[i]):.3g} %"
       warnings.append(f"{key}: not identifiable from these recordings (95 % interval {width}; "
                       "the recordings barely depend on it, or it trades off with another)")
-    if at_bound:
+    if at_bound and not against[i]:
       side = "lower" if x[i] - lo[i] <= hi[i] - x[i] else "upper"
       warnings.append(f"{key}: at its {side} bound {lo[i] if side == 'lower' else hi[i]:g} "
                       "(the interval assumes an interior optimum)")
@@ -338,7 +376,8 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
                              for r in recordings},
                    warnings=tuple(warnings),
                    predictions={r.name: pred[id(r)] for r in recordings},
-                   evaluations=count[0], message=str(result.message))
+                   evaluations=count[0], message=str(result.message),
+                   residual_to_noise=ratios, explains_recordings=explained)
 
 
 def _value(config, key: str) -> float:
@@ -359,17 +398,3 @@ def _informing(residual, z0, steps, lo, hi) -> np.ndarray:
     z[i] = z0[i] + d if z0[i] + d <= hi[i] else z0[i] - d
     mask[i] = bool(np.any(residual(z) != r0))
   return mask
-
-
-def _covariance(jac: np.ndarray, s2: float) -> tuple[np.ndarray, np.ndarray]:
-  """(s^2 (J^T J)^+, informed mask) in the scaled coordinates (module docstring)."""
-  norms = np.linalg.norm(jac, axis=0)
-  informed = norms > 0
-  safe = np.where(informed, norms, 1.0)
-  _, sv, vt = np.linalg.svd(jac / safe, full_matrices=False)
-  weak = sv < 1e-8 * max(sv.max(), 1e-300)
-  for k in np.flatnonzero(weak):
-    informed &= np.abs(vt[k]) <= 0.1
-  inv = np.where(weak, 0.0, 1.0 / np.where(weak, 1.0, sv) ** 2)
-  cov = (vt.T * inv) @ vt
-  return s2 * cov / np.outer(safe, safe), informed

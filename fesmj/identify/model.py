@@ -16,6 +16,9 @@
 
 The recording's stimulation is what was delivered, so it is replayed on the ideal stimulator
 (no device grid, no command latency: those made the delivered values, they do not act again).
+:func:`check_recording` refuses a recording whose angles the knee cannot have: an initial or
+isometric angle outside the joint range, a measured angle more than :data:`ANGLE_MARGIN_DEG`
+beyond it.
 
 May use: :mod:`fesmj.loop`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`, :mod:`fesmj.sensors`,
 :mod:`fesmj.twin`, :mod:`fesmj.validation`, :mod:`fesmj.config`, :mod:`fesmj.jit`, numpy.
@@ -30,10 +33,35 @@ import numpy as np
 from fesmj.errors import InputError
 from fesmj.loop.delivery import deliver
 
-__all__ = ["sample_steps", "predict", "BACKENDS"]
+__all__ = ["sample_steps", "predict", "check_recording", "BACKENDS", "ANGLE_MARGIN_DEG"]
 
 #: The backends a free-knee recording can be replayed on.
 BACKENDS = ("mujoco", "analytic")
+#: How far (deg) a measured angle may lie beyond the joint range [choice]: a goniometer's noise
+#: (0.2 deg) and a few degrees of misplacement, far below an angle written in the wrong unit or
+#: a knee turned over.
+ANGLE_MARGIN_DEG = 10.0
+
+
+def check_recording(recording, config, *, measured: bool = True) -> None:
+  """Raises InputError unless the knee of ``config`` can have ``recording``'s angles: a free
+  knee's initial angle and an isometric knee's angle within the joint range, and (``measured``)
+  every measured angle within :data:`ANGLE_MARGIN_DEG` of it."""
+  lo, hi = config.plant.joint.range_min_deg, config.plant.joint.range_max_deg
+  if recording.kind == "free" and not lo <= recording.initial_angle_deg <= hi:
+    raise InputError(f"{recording.name} initial_angle_deg", recording.initial_angle_deg,
+                     f"within the joint range [{lo:g}, {hi:g}] deg")
+  if recording.kind == "isometric" and not lo <= recording.knee_angle_deg <= hi:
+    raise InputError(f"{recording.name} knee_angle_deg", recording.knee_angle_deg,
+                     f"within the joint range [{lo:g}, {hi:g}] deg")
+  angle = recording.measured.get("angle_deg") if measured else None
+  if angle is not None:
+    outside = (angle < lo - ANGLE_MARGIN_DEG) | (angle > hi + ANGLE_MARGIN_DEG)
+    if outside.any():
+      k = int(np.argmax(outside))
+      raise InputError(f"{recording.name} angle_deg at t={recording.time_s[k]:g} s",
+                       float(angle[k]), f"a knee angle within {ANGLE_MARGIN_DEG:g} deg of the "
+                       f"joint range [{lo:g}, {hi:g}] deg")
 
 
 def sample_steps(recording, timestep_s: float) -> np.ndarray:
@@ -62,6 +90,7 @@ def predict(recording, config, *, backend: str = "mujoco") -> dict[str, np.ndarr
   (:class:`fesmj.config.RunConfig`; its solver's timestep is the physics step)."""
   if backend not in BACKENDS:
     raise InputError("--backend", backend, f"one of {', '.join(BACKENDS)}")
+  check_recording(recording, config, measured=False)  # (a protocol's truth has no measurement)
   if recording.kind == "free":
     return {"angle_deg": _free_angle(recording, config, backend)}
   return {"torque_nm": _isometric_torque(recording, config)}
@@ -80,10 +109,6 @@ def _free_angle(recording, config, backend: str) -> np.ndarray:
     n = int(round(time_s / h))
     return commands[int(np.searchsorted(steps, n, side="right")) - 1]
 
-  lo, hi = config.plant.joint.range_min_deg, config.plant.joint.range_max_deg
-  if not lo <= recording.initial_angle_deg <= hi:
-    raise InputError(f"{recording.name} initial_angle_deg", recording.initial_angle_deg,
-                     f"within the joint range [{lo:g}, {hi:g}] deg")
   sim = simulate(plant, config.stimulation, source, duration_s=float(steps[-1]) * h,
                  backend=backend, control_period_steps=every, record_every=every,
                  initial=KneeState(angle_rad=math.radians(recording.initial_angle_deg)))

@@ -130,27 +130,32 @@ def _stimulation(protocol: str, stim, duration_s: float | None):
   raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
 
 
-def check_settings(protocol: str, overrides) -> None:
+def check_settings(protocol: str, overrides, *, preset: str | None = None) -> None:
   """Refuses the ``--set`` settings ``protocol`` would ignore, so that a recording's header lists
   only settings that made it: a device or command latency (the recording holds the delivered
   stimulation, replayed on the ideal stimulator), ``ctrl.*`` and ``scenario.*`` but for
   ``steps`` (the only protocol with a controller and a scenario; its length is
-  ``--duration-s``), and ``sensor.*`` for an isometric protocol (no angle is measured)."""
+  ``--duration-s``), and ``sensor.*`` for an isometric protocol (no angle is measured). The
+  settings of ``preset`` (a preset file's, which may set any of these) are held to the same
+  rules, named as the file's (``FILE settings.KEY``)."""
   if protocol not in PROTOCOLS:
     raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
-  for key, value in overrides.items():
+  from fesmj.identify.report import preset_settings
+  brought, where = preset_settings(preset)
+  for key, value, field in [(k, v, f"{where}{k}") for k, v in brought.items()] + [
+      (k, v, k) for k, v in overrides.items()]:
     if key in ("stim.device", "stim.command_latency_s"):
-      raise InputError(key, value, "the ideal stimulator's (fesmj record writes the delivered "
+      raise InputError(field, value, "the ideal stimulator's (fesmj record writes the delivered "
                        "stimulation, which fesmj identify replays as it is)")
     if key.startswith(("ctrl.", "scenario.", "model.")) and protocol != "steps":
-      raise InputError(key, value, f"a setting {protocol} uses: only steps runs a controller "
+      raise InputError(field, value, f"a setting {protocol} uses: only steps runs a controller "
                        "and a scenario (a recording's length: --duration-s)")
     if key in ("scenario.name", "scenario.duration_s"):
-      raise InputError(key, value, "a setting steps uses: its scenario is steps, its length "
+      raise InputError(field, value, "a setting steps uses: its scenario is steps, its length "
                        "--duration-s")
     if key.startswith("sensor.") and protocol not in FREE_KNEE_PROTOCOLS:
-      raise InputError(key, value, f"a setting {protocol} uses: an isometric protocol measures "
-                       "a torque, no angle sensor acts (its noise: --torque-noise-nm)")
+      raise InputError(field, value, f"a setting {protocol} uses: an isometric protocol "
+                       "measures a torque, no angle sensor acts (its noise: --torque-noise-nm)")
 
 
 def make_recording(protocol: str, config, *, backend: str = "mujoco",

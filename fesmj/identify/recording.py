@@ -10,21 +10,35 @@ experiment; then the columns:
 * what was measured: ``angle_deg`` (knee flexion, deg) of a free knee, or ``torque_nm`` (knee
   extension moment, N m, extension positive) of a knee held isometric by a dynamometer.
 
-Header keys fesmj reads (others are kept as notes, e.g. what ``fesmj record`` made it from):
-``kind`` (``free`` or ``isometric``; default: ``isometric`` when there is a ``torque_nm``
-column), ``initial_angle_deg`` (a free knee's angle at rest at the first sample; default the
-first measured angle), ``knee_angle_deg`` (an isometric knee's angle; default 90),
-``angle_noise_sd_deg`` and ``torque_noise_sd_nm`` (the measurement noise, which weighs the
-recording's residual; when absent the fit estimates it from its own residual).
+Header keys fesmj reads (:data:`READ_KEYS`): ``kind`` (``free`` or ``isometric``; default:
+``isometric`` when the measured column is ``torque_nm``), ``initial_angle_deg`` (a free knee's
+angle at rest at the first sample; default the first measured angle), ``knee_angle_deg`` (an
+isometric knee's angle; default 90), ``angle_noise_sd_deg`` and ``torque_noise_sd_nm`` (the
+measurement noise, which weighs the recording's residual and against which the fit checks that
+the model explains the recording; when absent the fit estimates it from its own residual).
+The notes ``fesmj record`` writes (:data:`NOTE_KEYS`: ``protocol``, ``backend``, ``seed``,
+``command``, ``preset``, ``set.*``) and a user's ``note.*`` are kept as text (``preset`` also
+chooses the knee a fit starts from, :func:`fesmj.identify.report.identify`); any other key
+(a misspelt ``angle_noise_sd_dg``) is refused, as is a key given twice. A ``#`` line without
+``=`` is a comment.
 
 :func:`read_recording` refuses, in one :class:`~fesmj.errors.InputError` naming the file, the
-column and the row: a missing or repeated column, a row with more or fewer values than
-columns, a value that is not a finite number, time that does not increase, and a stimulation
+column and the row: a missing or repeated column, both measured columns (a free knee measures
+its angle, an isometric one its torque: which was meant is not ours to guess), a row with more
+or fewer values than columns, a value that is not a plain decimal (``1_0`` is not read as 10,
+:func:`fesmj.records.parse_decimal`) or not finite, time that does not increase, a stimulation
 the stimulator could not deliver (:func:`fesmj.stimulator.check_command` against the run's
-:class:`~fesmj.stimulator.StimulationParams`). A UTF-8 byte-order mark (a spreadsheet's) is
-skipped.
+:class:`~fesmj.stimulator.StimulationParams`), a noise SD outside :data:`NOISE_SD_RANGE`, a
+header key of the other kind of recording. The angles are checked against the knee's joint
+range where the knee is known (:func:`fesmj.identify.model.check_recording`). A UTF-8
+byte-order mark (a spreadsheet's) is skipped.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.stimulator`, :mod:`fesmj.outputs`, numpy.
+:func:`recording_bytes` writes a header value's characters that are not printable (a line break
+in a file name that ``fesmj record`` notes in ``command``) as Python escapes (``\\n``), so
+that every header line stays one line and the file always reads back.
+
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.stimulator`,
+:mod:`fesmj.outputs`, numpy.
 """
 
 from __future__ import annotations
@@ -33,7 +47,6 @@ import csv
 import dataclasses
 import hashlib
 import io
-import math
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -42,7 +55,7 @@ import numpy as np
 from fesmj.errors import InputError
 
 __all__ = ["Recording", "read_recording", "recording_bytes", "STIMULATION_COLUMNS",
-           "MEASURED_COLUMNS", "KINDS"]
+           "MEASURED_COLUMNS", "KINDS", "READ_KEYS", "NOTE_KEYS", "NOISE_SD_RANGE"]
 
 #: The delivered stimulation, held from each sample to the next.
 STIMULATION_COLUMNS = ("current_q_ma", "current_h_ma", "pulse_width_us")
@@ -50,6 +63,19 @@ STIMULATION_COLUMNS = ("current_q_ma", "current_h_ma", "pulse_width_us")
 MEASURED_COLUMNS = {"angle_deg": "deg", "torque_nm": "N m"}
 #: The experiments a recording can be of: a free knee (the angle) or an isometric one (torque).
 KINDS = ("free", "isometric")
+#: The header keys the reader interprets, each with the kind of recording that uses it (None:
+#: both kinds).
+READ_KEYS = {"kind": None, "initial_angle_deg": "free", "knee_angle_deg": "isometric",
+             "angle_noise_sd_deg": "free", "torque_noise_sd_nm": "isometric"}
+#: The notes ``fesmj record`` writes (kept as text), besides its ``set.KEY`` lines; a user's
+#: own notes go under ``note.``.
+NOTE_KEYS = ("protocol", "backend", "seed", "command", "preset")
+#: The noise SD a header may state, in the channel's unit (deg or N m) [choice]: from 1e-6 (far
+#: below any goniometer's 0.1 deg or dynamometer's 0.1 N m, and small enough that a residual of
+#: a million units divided by it stays a finite float when squared: 1e-300 overflowed scipy)
+#: to 1e3 (an angle noise of several turns, a torque noise beyond any knee's moment: not a
+#: measurement).
+NOISE_SD_RANGE = (1e-6, 1e3)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,13 +127,9 @@ class Recording:
 
 
 def _number(text: str, field: str) -> float:
-  try:
-    value = float(text)
-  except ValueError:
-    raise InputError(field, text, "a number") from None
-  if not math.isfinite(value):
-    raise InputError(field, text, "a finite number")
-  return value
+  """The finite plain decimal ``text`` (``1_0``, ``nan`` and ``infinity`` refused)."""
+  from fesmj.records import parse_decimal
+  return parse_decimal(text, field)
 
 
 def read_recording(path: str | Path, stim: Any) -> Recording:
@@ -136,8 +158,19 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
     if not line.startswith("#"):
       break
     key, sep, value = line[1:].partition("=")
-    if sep:
-      header[key.strip()] = value.strip()
+    key = key.strip()
+    if not sep:
+      continue  # a comment
+    if not (key in READ_KEYS or key in NOTE_KEYS or key.startswith(("set.", "note."))):
+      # A misspelt key (angle_noise_sd_dg) kept as a note would leave the fit unweighted.
+      raise InputError(f"{name} line {body_start + 1} header key", key,
+                       f"one of {', '.join(READ_KEYS)}, a note fesmj record writes "
+                       f"({', '.join(NOTE_KEYS)}, set.KEY) or note.KEY; a comment is a # line "
+                       "without =")
+    if key in header:
+      raise InputError(f"{name} line {body_start + 1} header key", key,
+                       "each key once (which value was meant is not ours to guess)")
+    header[key] = value.strip()
   else:
     body_start = len(lines)
   rows = list(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
@@ -154,9 +187,10 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
       raise InputError(f"{name} columns", ",".join(columns), f"a column {needed!r} (needed: "
                        f"time_s, {', '.join(STIMULATION_COLUMNS)} and angle_deg or torque_nm)")
   measured_names = [c for c in MEASURED_COLUMNS if c in columns]
-  if not measured_names:
+  if len(measured_names) != 1:  # both: the fit would compare one and silently drop the other
     raise InputError(f"{name} columns", ",".join(columns),
-                     "a measured column: angle_deg (free knee) or torque_nm (isometric)")
+                     "one measured column: angle_deg (free knee) or torque_nm (isometric)"
+                     + (", not both" if measured_names else ""))
   wanted = ("time_s", *STIMULATION_COLUMNS, *measured_names)
   index = {c: columns.index(c) for c in wanted}
   values = {c: np.empty(len(rows) - 1) for c in wanted}
@@ -192,12 +226,18 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
   if channel not in measured_names:
     raise InputError(f"{name} columns", ",".join(columns), f"a {channel} column for a {kind} "
                      "knee")
+  for key, used_by in READ_KEYS.items():
+    if key in header and used_by not in (None, kind):  # it would be ignored: say so
+      raise InputError(f"{name} {key}", header[key], f"a key of a {used_by} knee's recording "
+                       f"(this one is {kind}: no such key)")
   noise = {}
+  lo_sd, hi_sd = NOISE_SD_RANGE
   for column, key in (("angle_deg", "angle_noise_sd_deg"), ("torque_nm", "torque_noise_sd_nm")):
     if key in header:
       noise[column] = _number(header[key], f"{name} {key}")
-      if noise[column] <= 0:
-        raise InputError(f"{name} {key}", noise[column], "a noise SD > 0")
+      if not lo_sd <= noise[column] <= hi_sd:
+        raise InputError(f"{name} {key}", noise[column], f"a noise SD in [{lo_sd:g}, "
+                         f"{hi_sd:g}] ({MEASURED_COLUMNS[column]})")
   initial = (_number(header["initial_angle_deg"], f"{name} initial_angle_deg")
              if "initial_angle_deg" in header else
              float(values["angle_deg"][0]) if "angle_deg" in values else 90.0)
@@ -223,8 +263,15 @@ def recording_bytes(recording: Recording) -> bytes:
   for column, key in (("angle_deg", "angle_noise_sd_deg"), ("torque_nm", "torque_noise_sd_nm")):
     if column in recording.noise_sd:
       header[key] = f"{recording.noise_sd[column]:.12g}"
-  lines = "".join(f"# {k}={v}\n" for k, v in header.items())
+  lines = "".join(f"# {_one_line(k)}={_one_line(v)}\n" for k, v in header.items())
   columns = {"time_s": recording.time_s, "current_q_ma": recording.current_q_ma,
              "current_h_ma": recording.current_h_ma, "pulse_width_us": recording.pulse_width_us,
              **recording.measured}
   return lines.encode() + csv_bytes(columns)
+
+
+def _one_line(text) -> str:
+  """``text`` with each character that is not printable (a line break, a tab, U+2028) written
+  as its Python escape, so that a header value stays on its line (str.splitlines, which the
+  reader uses, also breaks at U+2028 and U+0085)."""
+  return "".join(c if c.isprintable() else repr(c)[1:-1] for c in str(text))

@@ -1,9 +1,17 @@
 """``fesmj identify`` as a library call, and what it writes: the fitted preset file, the figure of
 data against fit, the report.
 
-:func:`identify` reads the recordings (checked against the starting stimulator), fits ``keys``
-(:func:`fesmj.identify.fit.fit`) on the knee of ``preset`` with the ``--set`` settings, each
-recording replayed on ``backend`` (:func:`fesmj.identify.model.predict`). :func:`preset_content`
+:func:`identify` reads the recordings (checked against the starting stimulator and knee), fits
+``keys`` (:func:`fesmj.identify.fit.fit`) on the knee of ``preset`` with the ``--set`` settings,
+each recording replayed on ``backend`` (:func:`fesmj.identify.model.predict`). It refuses what
+would make the fit confident for a wrong reason: a device, command latency or sensor setting
+from ``--set`` or from the preset (file) alike (the recorded stimulation was delivered: a
+replay through the device again doubled F0), the same file given twice (two copies count as
+two recordings and narrow every interval by sqrt(2)). Without ``preset`` the fit starts from the
+named preset the recordings' ``preset=`` header names (``fesmj record`` writes it); a preset
+file named there is not opened (a recording does not choose which file fesmj reads: give
+``--preset``), nor are recordings that name different presets fitted on a guess. A
+``preset`` other than the one a recording names is warned of. :func:`preset_content`
 is the preset file (:func:`fesmj.presets.load_preset_file` reads it back) of the fitted values,
 each with its source: the recordings' names and digests and its 95 % interval.
 
@@ -35,6 +43,7 @@ class Identification:
 
   def as_json(self) -> dict:
     out = self.fit.as_json()
+    out["preset"] = self.preset
     out["keys"] = [e.key for e in self.fit.estimates]
     out["recordings"] = [dict(name=r.name, kind=r.kind, samples=len(r.time_s),
                               sha256=r.sha256) for r in self.recordings]
@@ -42,15 +51,75 @@ class Identification:
     return out
 
 
-def check_settings(overrides: Mapping[str, str]) -> None:
+def check_settings(overrides: Mapping[str, str], where: str = "") -> None:
   """Refuses the settings a replayed recording does not take (its stimulation was delivered:
-  no device or latency acts again; no controller, sensor or scenario runs)."""
+  no device or latency acts again; no controller, sensor or scenario runs). ``where`` prefixes
+  the key in the error (``"p.json settings."`` for a preset file's)."""
   for key, value in overrides.items():
     if key.startswith(("sensor.", "ctrl.", "scenario.", "model.")) or key in ("stim.device",
                                                                      "stim.command_latency_s"):
-      raise InputError(key, value, "a plant or stim.* muscle setting: fesmj identify replays the "
-                       "delivered stimulation on the muscles and knee, without a controller, "
-                       "sensor or device")
+      raise InputError(f"{where}{key}", value, "a plant or stim.* muscle setting: fesmj "
+                       "identify replays the delivered stimulation on the muscles and knee, "
+                       "without a controller, sensor or device")
+
+
+def preset_settings(preset: str | None) -> tuple[dict[str, str], str]:
+  """(the settings ``--preset`` brings, how to name one of them in an error): a preset file's
+  (``"FILE settings."``) or a named preset's."""
+  from fesmj.presets import is_preset_file, load_preset_file, preset_overrides
+  if is_preset_file(preset):
+    loaded, _ = load_preset_file(preset)
+    return loaded.overrides(), f"{preset} settings."
+  return preset_overrides(preset or "paper"), f"preset {preset or 'paper'} setting "
+
+
+def _header_presets(paths: Sequence[str]) -> dict[str, str]:
+  """{path: the ``preset=`` its header names} of the recordings whose header names one (read
+  from the header lines alone; a malformed file is left to :func:`read_recording`)."""
+  out = {}
+  for path in paths:
+    try:
+      lines = open(path, encoding="utf-8-sig").read().splitlines()
+    except (OSError, UnicodeDecodeError):
+      continue
+    for line in lines:
+      if not line.startswith("#"):
+        break
+      key, sep, value = line[1:].partition("=")
+      if sep and key.strip() == "preset":
+        out[path] = value.strip()
+  return out
+
+
+def _starting_preset(paths: Sequence[str], preset: str | None) -> tuple[str | None, list[str]]:
+  """(the preset to start from, warnings) for ``--preset`` ``preset`` (None: not given) and the
+  recordings' headers (module docstring)."""
+  from pathlib import Path
+
+  from fesmj.presets import PRESETS, is_preset_file, load_preset_file
+  named = _header_presets(paths)
+  if preset is None:
+    distinct = sorted(set(named.values()))
+    if len(distinct) > 1:
+      listed = ", ".join(f"{Path(p).name}: {v}" for p, v in named.items())
+      raise InputError("--preset", "(not given)", f"the preset to start from: the recordings "
+                       f"name different ones ({listed})")
+    if not distinct:
+      return None, []
+    if distinct[0] not in PRESETS:
+      raise InputError("--preset", "(not given)", f"the preset to start from: the recordings "
+                       f"name {distinct[0]!r}, not one of {', '.join(PRESETS)} (fesmj does not "
+                       "open a file a recording names: give --preset FILE)")
+    return distinct[0], []
+  base = load_preset_file(preset)[0].name if is_preset_file(preset) else preset
+  warnings = []
+  for path, value in named.items():
+    same = (value == preset or value == base if value in PRESETS else
+            is_preset_file(preset) and Path(value).resolve() == Path(preset).resolve())
+    if not same:
+      warnings.append(f"{Path(path).name}: recorded on preset {value}, fitted from {preset}: "
+                      f"every setting not fitted is {preset}'s, not the recorded knee's")
+  return preset, warnings
 
 
 def identify(paths: Sequence[str], keys: Sequence[str], *, preset: str | None = None,
@@ -60,12 +129,16 @@ def identify(paths: Sequence[str], keys: Sequence[str], *, preset: str | None = 
   """Fits ``keys`` to the recordings in ``paths`` (module docstring)."""
   from fesmj.config import RunConfig, SolverOptions
   from fesmj.identify.fit import fit
-  from fesmj.identify.model import BACKENDS, predict
+  from fesmj.identify.model import BACKENDS, check_recording, predict
   from fesmj.identify.recording import read_recording
   if backend not in BACKENDS:
     raise InputError("--backend", backend, f"one of {', '.join(BACKENDS)}")
   overrides = dict(overrides or {})
   check_settings(overrides)
+  if not paths:
+    raise InputError("recording", "", "at least one RECORDING.csv")
+  preset, preset_warnings = _starting_preset(paths, preset)
+  check_settings(*preset_settings(preset))  # a preset file's device acts as a --set's would
   solver = SolverOptions(backend=backend, timestep_s=timestep_s)
 
   def make_config(values):
@@ -73,15 +146,24 @@ def identify(paths: Sequence[str], keys: Sequence[str], *, preset: str | None = 
                            preset=preset, solver=solver)
 
   base = make_config({})
-  if not paths:
-    raise InputError("recording", "", "at least one RECORDING.csv")
   recordings = tuple(read_recording(p, base.stimulation) for p in paths)
+  first = {}
+  for path, r in zip(paths, recordings):
+    if r.sha256 in first:  # two copies of one experiment would halve every variance
+      raise InputError("recording", str(path), f"each recording once: it is the same file "
+                       f"(sha256 {r.sha256[:16]}...) as {first[r.sha256]}, which would count "
+                       "twice and narrow every interval by sqrt(2)")
+    first[r.sha256] = str(path)
+  for r in recordings:
+    check_recording(r, base)
   names = [r.name for r in recordings]
   if len(set(names)) != len(names):
     recordings = tuple(dataclasses.replace(r, name=f"{i + 1}:{r.name}")
                        for i, r in enumerate(recordings))
   result = fit(recordings, keys, make_config, lambda r, c: predict(r, c, backend=backend),
                bounds=bounds, timestep_s=timestep_s or 1e-4, progress=progress)
+  if preset_warnings:
+    result = dataclasses.replace(result, warnings=(*preset_warnings, *result.warnings))
   return Identification(result, recordings, preset, tuple(overrides.items()), backend,
                         timestep_s)
 
