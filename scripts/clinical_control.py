@@ -6,7 +6,10 @@
 ``--limits-from`` runs nothing: it takes the physical limits from the optimal study's JSON
 (``scripts/optimal_study.py``: ``fesmj optimal`` replayed on MuJoCo, its cases
 ``optimal_SCENARIO_clinical``, the clinical profile on the physio knee) and writes each clinical
-run's ratio to its limit into FILE. The study has no limit for the other two loops (its ideal
+run's ratio to its limit into FILE, with IPOPT's status for each limit: a ratio against a
+limit IPOPT did not converge to is labelled on the page (:data:`UNCONVERGED_RATIO`), since that
+limit is only an upper bound on the limit. FILE keeps the command, date and machine of its
+runs. The study has no limit for the other two loops (its ideal
 loop commands every 10 ms, the runs here every 2 ms or 1e-4 s; it has no paper-knee clinical
 case), so those ratios stay unmeasured.
 
@@ -67,6 +70,16 @@ LOOPS = (("ideal", "ideal (paper knee)", None, None),
 IDEAL_PERIOD_S = "0.002"  # [choice] the predictive laws' sample period in the ideal loop
 #: Issue 13's bar on the clinical gait: RMS error within this factor of the physical limit.
 LIMIT_BAR = 1.5
+#: What the pages say beside a ratio against a limit IPOPT did not converge to: that limit is
+#: an upper bound on the limit, so the ratio is a lower bound on the ratio to the limit.
+UNCONVERGED_RATIO = "(vs an unconverged limit: the ratio is at least this)"
+
+
+def unconverged_limit(results: dict, key: str) -> str | None:
+  """IPOPT's status where the limit ``key`` (``loop|scenario``) did not converge, else None
+  (converged, or no limit)."""
+  entry = results.get("optimal_converged", {}).get(key)
+  return entry["status"] if entry is not None and not entry["converged"] else None
 
 
 def controllers_for(scenario: str, loop: str) -> tuple[str, ...]:
@@ -114,12 +127,18 @@ def summarise(metrics: dict) -> dict:
 
 
 def add_limits(results: dict, study: dict) -> None:
-  """Fills ``optimal_rms_deg`` and each run's ``ratio_to_limit`` from the optimal study's
-  cases (module docstring): the clinical loop (physio knee) only."""
+  """Fills ``optimal_rms_deg``, ``optimal_converged`` (IPOPT's convergence and status per
+  limit) and each run's ``ratio_to_limit`` from the optimal study's cases (module docstring):
+  the clinical loop (physio knee) only."""
+  study = study.get("results", study)  # a scripts/_docs_data.py payload, or the study itself
+  converged = results["optimal_converged"] = {}
   for scenario in SCENARIOS:
     case = study["cases"].get(f"optimal_{scenario}_clinical")
     if case is not None:
       results["optimal_rms_deg"][f"clinical|{scenario}"] = float(case["rms_error_deg"])
+      # IPOPT's status beside the limit: one it did not converge to is only an upper bound
+      converged[f"clinical|{scenario}"] = dict(converged=bool(case["optimal"]["converged"]),
+                                               status=case["optimal"]["ipopt_status"])
   for entry in results["runs"]:
     best = results["optimal_rms_deg"].get(f"{entry['loop']}|{entry['scenario']}")
     if best and "metrics" in entry:
@@ -259,8 +278,10 @@ def table(results: dict, scenario: str) -> str:
         cells += [_cell_settle(m), f"{m['worst_hold_rms_deg']:.2f}°",
                   "**✓**" if m["meets_step_bar"] else "✗"]
       ratio = m.get("ratio_to_limit")
+      label = ("" if unconverged_limit(results, f"{entry['loop']}|{scenario}") is None
+               else f" {UNCONVERGED_RATIO}")
       cells += [f"{m['peak_current_ma']:.0f} mA", f"{m['charge_mc']:.2f} mC",
-                f"{ratio:.2f}" if ratio else "n/a"]
+                f"{ratio:.2f}{label}" if ratio else "n/a"]
     lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines)
 
@@ -329,15 +350,20 @@ def findings(results: dict) -> str:
               and "ratio_to_limit" in r.get("metrics", {})]
       cells = ", ".join(f"`{r['controller']}` {r['metrics']['ratio_to_limit']:.2f}×"
                         for r in rows)
+      status = unconverged_limit(results, f"clinical|{scenario}")
+      what = (f"is {limit:.2f}° RMS; over it" if status is None else
+              f"did NOT converge (IPOPT: `{status}`), its {limit:.2f}° RMS an upper bound on "
+              f"the limit; over it, each {UNCONVERGED_RATIO}")
       lines.append(f"- `{scenario}`, clinical (physio knee): the physical limit (`fesmj "
-                   f"optimal`, replayed) is {limit:.2f}° RMS; over it: {cells}")
+                   f"optimal`, replayed) {what}: {cells}")
       if scenario == "gait" and rows:
         top = min(rows, key=lambda r: r["metrics"]["ratio_to_limit"])
         m = top["metrics"]
         verdict = "within" if m["ratio_to_limit"] <= LIMIT_BAR else "not within"
+        of = "the limit" if status is None else "an unconverged limit"
         lines.append(f"- `gait`, clinical (physio knee): the best, `{top['controller']}` "
-                     f"({m['rms_error_deg']:.2f}° RMS), is {verdict} {LIMIT_BAR:g}× of the "
-                     f"limit ({m['rms_error_deg']:.2f}° against {LIMIT_BAR * limit:.2f}°)")
+                     f"({m['rms_error_deg']:.2f}° RMS), is {verdict} {LIMIT_BAR:g}× of {of} "
+                     f"({m['rms_error_deg']:.2f}° against {LIMIT_BAR * limit:.2f}°)")
       nmpc = next((r["metrics"] for r in rows if r["controller"] == "nmpc"), None)
       if nmpc and "solve_time_median_s" in nmpc:
         lines.append(f"- `{scenario}`, clinical (physio knee): `nmpc` solves in "
@@ -381,10 +407,15 @@ def main(argv: list[str] | None = None) -> int:
   args = parser.parse_args(argv)
   started, t0 = machine(), time.perf_counter()
   if args.limits_from:
-    results = json.loads(Path(args.data).read_text())["results"]
-    add_limits(results, json.loads(Path(args.limits_from).read_text()))
-    print(findings(results))
-    write_data(args.data, results, started=started)
+    path = Path(args.data)
+    payload = json.loads(path.read_text())
+    add_limits(payload["results"], json.loads(Path(args.limits_from).read_text()))
+    print(findings(payload["results"]))
+    # It runs nothing: the file keeps the command, the date and the machine (versions) its
+    # runs were measured with, and takes the new results under a temporary name, renamed.
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(payload, indent=2, default=str) + "\n")
+    tmp.replace(path)
     return 0
   results, series = run_all(args.quick)
   results["wall_s"] = time.perf_counter() - t0

@@ -418,6 +418,16 @@ def _clinical_mismatch_table(data):
   return _script("clinical_control").mismatch_table(data["results"])
 
 
+@renderer("scripts/optimal_study.py", "limit_table")
+def _optimal_limit_table(data):
+  return _script("optimal_study").limit_table(data)
+
+
+@renderer("scripts/optimal_study.py", "nmpc_table")
+def _optimal_nmpc_table(data):
+  return _script("optimal_study").nmpc_table(data)
+
+
 @renderer("scripts/clinical_control.py", "machine", table=False)
 def _clinical_machine(data):
   return _machine(data)
