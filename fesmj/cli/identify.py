@@ -78,7 +78,9 @@ def run(args) -> int:
     return report_result(args, ident.as_json(), lambda: _summary(ident), lambda: None)
   stop = _SignalStop()  # before the claim: no signal can end the command between the two
   try:
-    with claimed(args.out):
+    with claimed(args.out, kind="identify",
+                 inputs=[("--preset", args.preset)] + [("RECORDING.csv", path)
+                                                      for path in args.recordings]):
       try:
         ident = identify(args.recordings, keys, preset=args.preset, overrides=overrides,
                          backend=args.backend, timestep_s=args.timestep_s, bounds=bounds,

@@ -63,7 +63,9 @@ def run(args) -> int:
   overrides = loop_overrides(args, parse_override_args(args.overrides))
   _refuse_what_optimal_ignores(args.scenario, overrides)
   overrides, options, smoothing = split_options(overrides)
-  with claimed(args.out):
+  from fesmj.outputs.interrupt import ended_cleanly
+  # SIGINT and SIGTERM: one line, and the folder as it was or holding the complete new run.
+  with ended_cleanly(args.out) as ending, claimed(args.out, inputs=[("--preset", args.preset)]):
     config = RunConfig.parse(overrides, preset=args.preset, controller="hosm",
                              scenario=args.scenario, duration_s=args.duration_s,
                              solver=SolverOptions(backend=args.backend,
@@ -73,9 +75,11 @@ def run(args) -> int:
     result = optimal_run(config, options, smoothing,
                          command=["fesmj", "optimal", *sys.argv[2:]])
     run = result.run
+    ending.writing()  # a signal now stops the writers, which remove what they staged
     return _unless_unconverged(report_result(
         args, run.metrics, lambda: _print_summary(run.metrics),
         lambda: write_run_outputs(run, args.out, plot=not args.no_plots)), run.metrics)
+  return ending.status
 
 
 def _refuse_what_optimal_ignores(scenario: str | None, overrides: dict) -> None:

@@ -64,13 +64,15 @@ def _decimal(name: str, text: str) -> float:
     raise argparse.ArgumentTypeError(str(err)) from None
 
 
-def claimed(out):
-  """The ``--out`` folder claimed for the command (:mod:`fesmj.outputs.folder`), or nothing."""
+def claimed(out, *, kind: str = "run", inputs=()):
+  """The ``--out`` folder claimed for the command (:mod:`fesmj.outputs.folder`), or nothing:
+  ``kind`` the result it holds (run, validate, identify), ``inputs`` the (option, path) files
+  the command reads, which the folder may not hold."""
   import contextlib
   if out is None:
     return contextlib.nullcontext()
   from fesmj.outputs.folder import claimed
-  return claimed(out)
+  return claimed(out, kind=kind, inputs=inputs)
 
 
 def report_result(args, metrics: dict, print_summary, write) -> int:

@@ -53,6 +53,7 @@ def run(args) -> int:
   from fesmj.identify.protocols import check_settings, make_recording
   from fesmj.identify.recording import recording_bytes
   from fesmj.outputs.files import atomic_write
+  _check_target(args.out)  # before simulating: nothing is computed for a file it may not write
   settings = parse_override_args(args.overrides)
   # None the protocol would ignore reaches the header, from --set or the preset file alike.
   check_settings(args.protocol, settings, preset=args.preset)
@@ -69,8 +70,6 @@ def run(args) -> int:
                              duration_s=args.duration_s, torque_noise_nm=args.torque_noise_nm,
                              name=Path(args.out).name, header=header)
   path = Path(args.out)
-  if not path.parent.is_dir():
-    raise InputError("FILE.csv", args.out, "a file in an existing folder")
   try:
     atomic_write(path, lambda f: f.write(recording_bytes(recording)))
   except OSError as err:
@@ -78,3 +77,43 @@ def run(args) -> int:
   print(f"fesmj record: {args.protocol} ({recording.kind} knee, {len(recording.time_s)} samples, "
         f"{recording.duration_s:g} s) -> {path}")
   return 0
+
+
+def _check_target(out: str) -> None:
+  """Refuses a FILE.csv that would destroy something written before: one in a missing folder or
+  in a folder holding a fesmj result (a run's, a sweep's, ...: its files are that result's), or
+  an existing file (or link, or folder) but a recording fesmj record wrote (its header names the
+  command), which a new recording replaces."""
+  import os
+  from pathlib import Path
+
+  from fesmj.errors import InputError
+  from fesmj.outputs.folder import result_in
+  path = Path(out)
+  if not path.parent.is_dir():
+    raise InputError("FILE.csv", out, "a file in an existing folder")
+  held = result_in(path.parent)
+  if held is not None:
+    raise InputError("FILE.csv", out, f"a file outside {path.parent}, which holds {held[0]} "
+                     f"({', '.join(held[1][:3])}): fesmj record writes nothing into another "
+                     "command's result")
+  if os.path.lexists(path):
+    if path.is_symlink() or not path.is_file() or not _is_recording(path):
+      raise InputError("FILE.csv", out, "a new file, or a recording fesmj record wrote (it "
+                       "replaces no other file: this one was not written by fesmj record)")
+
+
+def _is_recording(path) -> bool:
+  """Whether ``path`` starts as a recording of fesmj record does: ``# KEY=VALUE`` header lines,
+  one of them ``# command=fesmj record ...`` (the first 64 kB are read)."""
+  try:
+    with open(path, "rb") as f:
+      head = f.read(65536).decode("utf-8", errors="replace")
+  except OSError:
+    return False
+  for line in head.splitlines():
+    if not line.startswith("#"):
+      return False
+    if line.startswith("# command=fesmj record "):
+      return True
+  return False

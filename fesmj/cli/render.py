@@ -118,14 +118,54 @@ def _render(args, run_dir) -> int:
   """Renders the run folder ``run_dir``, or (None) the scenario ``args.source``."""
   from pathlib import Path
 
-  from fesmj.render import RunSeries, check_output_path, frame_count, render_video
-
   options = video_options(args)
   is_scenario = run_dir is None
   suffix = ".png" if args.still is not None else ".mp4"
   stem = "still" if args.still is not None else "video"
   default_out = f"{args.source}{suffix}" if is_scenario else Path(args.source) / f"{stem}{suffix}"
   out = Path(args.out) if args.out is not None else Path(default_out)
+  # The folder the file goes to is held as a run holds its folder (no run replaces it while the
+  # video is made); it may not be another command's result (its files are that result's).
+  with _out_folder_held(out, run_dir):
+    return _render_into(args, run_dir, out, options)
+
+
+#: The files of a run folder that fesmj render writes (its defaults); the run's others are the
+#: run's own, which no render replaces.
+_RENDER_NAMES = ("video.mp4", "still.png")
+
+
+def _out_folder_held(out, run_dir):
+  """The lock of the folder ``out`` goes to (:func:`fesmj.outputs.folder.locked`; a folder that
+  does not exist is left to :func:`fesmj.render.check_output_path`), after refusing an ``out`` in
+  a folder holding a fesmj result other than the run folder rendered (``run_dir``), or one of the
+  rendered run's own files but a video or a still."""
+  import contextlib
+  import os
+
+  from fesmj.errors import InputError
+  from fesmj.outputs.folder import OUTPUT_NAMES, SWEEP_NAMES, locked, result_in
+  folder = out.parent
+  if not folder.is_dir():
+    return contextlib.nullcontext()
+  same = run_dir is not None and os.path.samefile(folder, run_dir)
+  if same and out.name in (OUTPUT_NAMES | SWEEP_NAMES) - set(_RENDER_NAMES):
+    raise InputError("--out", str(out), f"a file other than the rendered run's own {out.name} "
+                     f"(fesmj render writes {' or '.join(_RENDER_NAMES)} into a run folder)")
+  held = None if same else result_in(folder)
+  if held is not None:
+    what, names = held
+    raise InputError("--out", str(out), f"a file outside {folder}, which holds {what} "
+                     f"({', '.join(names[:3])}{' ...' if len(names) > 3 else ''}): fesmj render "
+                     "writes into the run folder it renders or a folder without a fesmj result")
+  return locked(folder, field="--out")
+
+
+def _render_into(args, run_dir, out, options) -> int:
+  """Renders (the rest of :func:`_render`) into ``out``, its folder checked and held."""
+  from fesmj.render import RunSeries, check_output_path, frame_count, render_video
+
+  is_scenario = run_dir is None
   if is_scenario:  # every input of the run checked, and its length bounded, before running it
     from fesmj.config import RunConfig, SolverOptions, parse_override_args
     from fesmj.tracking import prepare_run

@@ -62,11 +62,18 @@ def run(args) -> int:
   overrides = loop_overrides(args, parse_override_args(args.overrides))
   if args.video and args.out is None:
     raise InputError("--video", True, "together with --out DIR (the video goes to DIR/video.mp4)")
-  with claimed(args.out):  # checked and locked before simulating, until the folder is written
-    return _run_into(args, overrides)
+  from fesmj.outputs.interrupt import ended_cleanly
+  # The files the run starts from, which its folder may not hold (writing it would replace them).
+  inputs = [("--preset", args.preset), ("--config", args.config), ("--reference", args.reference)]
+  # SIGINT and SIGTERM: one line, and the folder as it was or holding the complete new run.
+  with ended_cleanly(args.out) as ending:
+    # Checked and locked before simulating, until the folder is written.
+    with claimed(args.out, inputs=inputs):
+      return _run_into(args, overrides, ending)
+  return ending.status
 
 
-def _run_into(args, overrides) -> int:
+def _run_into(args, overrides, ending) -> int:
   from fesmj.outputs.run_files import write_failure, write_run_outputs
   from fesmj.tracking import run_tracking
 
@@ -94,6 +101,7 @@ def _run_into(args, overrides) -> int:
                          profile=args.profile, seed=args.seed)
   except SimulationError as err:
     if args.out is not None:
+      ending.writing()
       restore_interrupt_handler()
       try:
         written = write_failure(err, args.out, ["fesmj", "run", *sys.argv[2:]])
@@ -102,6 +110,7 @@ def _run_into(args, overrides) -> int:
       except FesmjError as write_err:  # e.g. a full disk: say so, and still report the failure
         print(f"fesmj: error: {write_err}", file=sys.stderr)
     raise
+  ending.writing()  # a signal now stops the writers, which remove what they staged
   status = report_result(args, run.metrics, lambda: _print_run_summary(run),
                    lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
   if args.video:

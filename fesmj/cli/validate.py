@@ -48,7 +48,7 @@ def run(args) -> int:
       raise InputError(key, dict(config.overrides)[key], "a plant or stim.* muscle setting: "
                        "fesmj validate runs the published protocols on the muscle and knee, "
                        "without a controller, sensor or device")
-  with claimed(args.out):
+  with claimed(args.out, kind="validate", inputs=[("--preset", args.preset)]):
     results = {name: PROTOCOLS[name](config) for name in names}
     checks = [c for name in names for c in results[name][0]]
     report = [c.as_json() for c in checks]

@@ -91,9 +91,22 @@ def predict(recording, config, *, backend: str = "mujoco") -> dict[str, np.ndarr
   if backend not in BACKENDS:
     raise InputError("--backend", backend, f"one of {', '.join(BACKENDS)}")
   check_recording(recording, config, measured=False)  # (a protocol's truth has no measurement)
+  _check_replay_length(recording, config)
   if recording.kind == "free":
     return {"angle_deg": _free_angle(recording, config, backend)}
   return {"torque_nm": _isometric_torque(recording, config)}
+
+
+def _check_replay_length(recording, config) -> None:
+  """Refuses a replay of more than :data:`fesmj.loop.records.MAX_PHYSICS_STEPS` physics steps
+  (the isometric one, like a free knee's, makes arrays of one row per step) before any is made,
+  naming ``--timestep-s`` when it was chosen, else the recording's last sample time."""
+  from fesmj.loop.records import steps_for
+  h = config.solver.timestep_s or 1e-4  # the MJCF's step by default
+  span = float(recording.time_s[-1] - recording.time_s[0])
+  if span > 0:
+    steps_for(span, h, blame=("timestep_s", h) if config.solver.timestep_s is not None else
+              (f"{recording.name} time_s (last sample)", float(recording.time_s[-1])))
 
 
 def _free_angle(recording, config, backend: str) -> np.ndarray:

@@ -169,14 +169,26 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
     raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
   if not (math.isfinite(torque_noise_nm) and torque_noise_nm >= 0):
     raise InputError("--torque-noise-nm", torque_noise_nm, "a finite SD >= 0 (N m)")
+  from fesmj.loop.records import steps_for
   stim = config.stimulation
-  if protocol == "steps":
+  h = config.solver.timestep_s or 1e-4  # the physics step (s; the MJCF's 1e-4 s by default)
+  if duration_s is not None and protocol != "steps":  # before any train is made from it
+    steps_for(duration_s, h, blame=("duration_s", duration_s))
+  if protocol == "steps":  # (run_config_tracking bounds its run as fesmj run does)
     time_s, i_q, i_h, pw, angle = _steps_run(config, backend, duration_s)
     kind, initial = "free", float(angle[0])
     truth = {"angle_deg": angle}
   else:
     kind, length, quad, ham, initial = _stimulation(protocol, stim, duration_s)
     period = SAMPLE_PERIOD_S if kind == "free" else TORQUE_SAMPLE_PERIOD_S
+    # Bounded before any per-sample array is made: the replay takes one physics step per step
+    # (at most MAX_PHYSICS_STEPS) and holds each sample over whole steps (so the step is at
+    # most the sample period, and the samples are no more than the steps).
+    if h > period * (1.0 + 1e-9):
+      raise InputError("timestep_s", h, f"a physics step of at most the {protocol} protocol's "
+                       f"sample period {period:g} s (each sample lasts whole steps)")
+    steps_for(length, h, blame=("duration_s", duration_s) if duration_s is not None else
+              ("timestep_s", h))
     n = int(round(length / period)) + 1
     time_s = np.arange(n) * period
     i_q, i_h = quad(time_s), ham(time_s)

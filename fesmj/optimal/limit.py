@@ -172,7 +172,9 @@ def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothin
       smoothing=smoothing, ceiling_ma=ceiling, evaluation_start_s=scen.evaluation_start_s,
       step_s=options.step_s, charge_weight=options.charge_weight,
       effort_weight=options.effort_weight, angle_range_rad=plant.params.range_rad,
-      max_iterations=int(options.max_iterations), period_s=period)
+      max_iterations=int(options.max_iterations), period_s=period, step_field="opt.step_s",
+      segments_field=(("stim.frequency_hz", stim.frequency_hz) if device else
+                      ("opt.period_s", options.period_s)))
   return prepared, timing, segments, instants, problem, ceiling
 
 

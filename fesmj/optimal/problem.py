@@ -18,8 +18,8 @@ sent), the rest decisions, and it can be solved again from a warm start.
 IPOPT: Waechter & Biegler 2006, Math. Program. 106:25; CasADi: Andersson et al. 2019, Math.
 Program. Comput. 11:1.
 
-May use: :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`, casadi,
-numpy.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`,
+:mod:`fesmj.optimal.schedule`, casadi, numpy.
 """
 
 from __future__ import annotations
@@ -31,13 +31,24 @@ import time
 import casadi as ca
 import numpy as np
 
+from fesmj.errors import InputError
 from fesmj.layouts import H_MAX_FORCE, H_MAX_STIFFNESS, Q_MAX_FORCE, Q_MAX_STIFFNESS
 from fesmj.optimal.model import Smoothing, chemical_on, rk4_segment, smooth_recruitment
 from fesmj.optimal.schedule import Segment
 
-__all__ = ["MuscleDrive", "ShootingProblem", "Solution"]
+__all__ = ["MuscleDrive", "ShootingProblem", "Solution", "MAX_NODES", "MAX_VARIABLES"]
 
 _DEG = 180.0 / math.pi
+#: Most RK4 substeps (nodes) one problem may have [choice]: the paper's 12 s steps problem has
+#: about 2,400 at the default 5 ms substep and about 120,000 at the replay's 1e-4 s step.
+#: Each node is a symbolic RK4 step and a tracked angle, and every segment has at least one, so
+#: the bound also bounds the decision variables (8 per segment, 2 per command); it is checked
+#: before anything is built (``opt.step_s=1e-9`` built for minutes).
+MAX_NODES = 150_000
+#: Most decision variables (8 states per segment, 2 currents per command) one problem may have
+#: [choice]: the 12 s steps problem has about 12,000 at the default 10 ms period and 120,000 at
+#: a 1 ms one. As a segment has 8, at most MAX_VARIABLES / 8 segments, under MAX_NODES / 2.
+MAX_VARIABLES = 200_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +62,28 @@ class MuscleDrive:
   contraction_rate_per_s: float
   relaxation_rate_per_s: float
   frequency_hz: float
+
+
+def _check_size(segments, n_decided: int, timestep_s: float, step_s: float, step_field: str,
+                segments_field: tuple[str, object] | None) -> None:
+  """Refuses a problem of more than :data:`MAX_VARIABLES` decision variables (what set the
+  segments named) or :data:`MAX_NODES` nodes (the substep named) before it is built."""
+  if not (math.isfinite(step_s) and step_s > 0):
+    raise InputError(step_field, step_s, "a finite substep > 0 s")
+  span = sum(seg.steps for seg in segments) * timestep_s
+  variables = 8 * (len(segments) + 1) + 2 * n_decided
+  if variables > MAX_VARIABLES:
+    field, value = segments_field or ("segments", len(segments))
+    raise InputError(field, value, f"at most {MAX_VARIABLES:,} decision variables in one "
+                     f"optimal-control problem (here {variables:,}: {len(segments):,} segments "
+                     f"and {n_decided:,} commands over {span:g} s): fewer control periods (a "
+                     "longer period or a shorter run)")
+  nodes = sum(max(1, math.ceil(seg.steps * timestep_s / step_s - 1e-9)) for seg in segments)
+  if nodes > MAX_NODES:  # (at most MAX_NODES / 2 segments here: a longer substep helps)
+    raise InputError(step_field, step_s, f"at most {MAX_NODES:,} RK4 nodes in one "
+                     f"optimal-control problem (here {nodes:,} over {len(segments):,} segments "
+                     f"spanning {span:g} s): a substep of at least "
+                     f"{span / (MAX_NODES - len(segments)):.3g} s")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +128,9 @@ class ShootingProblem:
     charge_weight (deg^2/mC), effort_weight (deg^2/mA^2): penalties.
     angle_range_rad: bounds on Theta at the shooting nodes (the joint range).
     max_iterations: IPOPT's limit; ``ipopt_options``: more IPOPT options (a warm start's).
+    step_field, segments_field: the input a too large problem names (:data:`MAX_NODES`,
+      :data:`MAX_VARIABLES`): the substep's (e.g. ``opt.step_s``), and (field, value) of what
+      set the number of segments (default: the segments' count).
   """
 
   def __init__(self, segments: list[Segment], n_commands: int, *, n_fixed: int = 0,
@@ -103,12 +139,14 @@ class ShootingProblem:
                charge_weight: float = 0.0, effort_weight: float = 0.0,
                angle_range_rad: tuple[float, float] = (0.0, math.pi),
                max_iterations: int = 500, period_s: np.ndarray | None = None,
-               ipopt_options: dict | None = None):
+               ipopt_options: dict | None = None, step_field: str = "step_s",
+               segments_field: tuple[str, object] | None = None):
     self.segments, self.n_commands, self.n_fixed = segments, n_commands, n_fixed
     self.h, self.plant, self.drive, self.smoothing = timestep_s, tuple(plant), drive, smoothing
     self.ceiling_ma = float(ceiling_ma)
     used = sorted({c for s in segments for c in s.command if c >= 0})
     self.decided = [c for c in used if c >= n_fixed]  # commands that reach the horizon
+    _check_size(segments, len(self.decided), timestep_s, step_s, step_field, segments_field)
     t0 = segments[0].start * timestep_s
     self._functions: dict[tuple[int, int], ca.Function] = {}
     node_t, node_w, self._plan, self._node_start = [], [], [], []

@@ -19,12 +19,13 @@ import numpy as np
 from fesmj.errors import InputError
 from fesmj.records import plain  # re-exported: the one JSON form of a record
 
-__all__ = ["plain", "atomic_write", "make_out_dir", "csv_bytes", "json_bytes",
+__all__ = ["plain", "atomic_write", "staged_write", "make_out_dir", "csv_bytes", "json_bytes",
            "versions"]
 
 
-def atomic_write(path: Path, write) -> None:
-  """Writes through a temporary file in the same folder, then renames: never a half file."""
+def staged_write(path: Path, write) -> str:
+  """Writes ``write(f)`` into a temporary file beside ``path`` (``.NAME.*.part``, the usual
+  mode) and returns its name, for the caller to rename into place; a failure removes it."""
   fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".part")
   try:
     with os.fdopen(fd, "wb") as f:
@@ -32,6 +33,17 @@ def atomic_write(path: Path, write) -> None:
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
+  except BaseException:
+    if os.path.exists(tmp):
+      os.unlink(tmp)
+    raise
+  return tmp
+
+
+def atomic_write(path: Path, write) -> None:
+  """Writes through a temporary file in the same folder, then renames: never a half file."""
+  tmp = staged_write(path, write)
+  try:
     os.replace(tmp, path)
   except BaseException:
     if os.path.exists(tmp):

@@ -1,75 +1,55 @@
-"""The ``--out`` folder of ``fesmj run``, ``compare`` and ``sweep``: one result, never two mixed.
+"""The ``--out`` folder of ``fesmj run``, ``optimal``, ``compare``, ``validate``, ``identify``
+and ``sweep``: one result, never two mixed, nothing written before destroyed.
 
-A folder given to ``--out`` holds one result, of one kind: a run or compare result
-(:data:`OUTPUT_NAMES`) or a sweep (:data:`SWEEP_NAMES`). fesmj
+A folder given to ``--out`` holds one result, of one kind (:mod:`fesmj.outputs.kinds`): a run or
+compare result (``fesmj optimal`` writes a run's), a validate report, an identify result or a
+sweep. fesmj
 
 - refuses ``--out ''`` (it would write into the current folder), a non-empty folder holding
   anything but the files of its kind (each a regular file, the JSON and CSV ones reading as fesmj
-  wrote them, at least one of those present), so it never deletes a file it did not write, and a
-  folder holding the other kind of fesmj result (a run's files beside a sweep's, or the reverse);
+  wrote them, at least one of those present), so it never deletes a file it did not write, a
+  folder holding another kind of fesmj result (a run's files and ``fesmj identify --out``, also
+  through a symbolic link: the folder's contents are checked, wherever it is), and the folder
+  holding a file the command reads (its ``--preset``, ``--config`` or ``--reference``);
 - locks the folder while a command uses it (``fcntl.flock`` on the folder itself, so no lock
   file is left behind; the lock ends with the process, also when it is killed) and refuses a
   second fesmj that asks for it meanwhile (a run, compare, sweep, or a render reading a run
-  folder: :func:`locked`), so two concurrent commands never mix their files. A fesmj that reruns
-  itself in a child process (the OSMesa fallback of ``render``) hands the child its locks
-  (:func:`lock_handover`);
+  folder or writing into a folder: :func:`locked`), so two concurrent commands never mix their
+  files. A fesmj that reruns itself in a child process (the OSMesa fallback of ``render``) hands
+  the child its locks (:func:`lock_handover`);
 - removes the folder again (and the parents it made) when it made it and the command fails
   leaving it empty: bad input leaves no empty folder behind, and a folder that existed before is
-  never removed;
-- before it writes a new run or compare result, removes every file of :data:`OUTPUT_NAMES` that
-  an earlier result left (``metrics.json`` first), so that a stale ``run.png``, ``video.mp4`` or
-  ``failed.json`` never sits beside the new result (a sweep replaces its own files as its first
-  run finishes: :class:`fesmj.sweep.runs.RowWriter`);
-- writes each file atomically (:func:`fesmj.outputs.files.atomic_write`), and turns a failing write
-  (disk full, a folder where the file goes) into one :class:`InputError`, after removing what it
-  had written of this result (also on an interrupt): the folder is then empty of results, never
-  half written.
+  never removed (:func:`remove_created_now` does it for a signal handler that ends the process);
+- writes a new result's files under temporary names first, and only once every one is written,
+  with SIGINT and SIGTERM held back, removes every file of the kind an earlier result left
+  (``metrics.json`` first, so that a stale ``run.png``, ``video.mp4`` or ``failed.json`` never
+  sits beside the new result) and renames the new files into place (:func:`write_result`): an
+  earlier result is never removed before the new one is complete (a sweep replaces its own files
+  as its first run finishes: :class:`fesmj.sweep.runs.RowWriter`);
+- turns a failing write (disk full, a folder where the file goes) into one :class:`InputError`,
+  after removing what it had written of this result (also on an interrupt).
 
 Temporary names of interrupted writes (``.NAME.*.part``, ``.NAME.partial.mp4``, ``.NAME.probe``,
 a sweep's ``.runs.csv.partial``) are fesmj's too: they are allowed in the folder and left alone
 (a render or a sweep may be writing them).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.outputs.files`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.outputs.files`, :mod:`fesmj.outputs.kinds`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import os
-import re
 from pathlib import Path
 from typing import Callable, Iterator, Sequence
 
 from fesmj.errors import InputError
+from fesmj.outputs.kinds import (KINDS, OUTPUT_NAMES, SWEEP_NAMES, check_contents, check_inputs,
+                                 kind_of_files, refuse, result_in)
 
 __all__ = ["OUTPUT_NAMES", "SWEEP_NAMES", "claimed", "locked", "lock_handover",
-           "write_result"]
+           "write_result", "result_in", "remove_created_now"]
 
-#: Files fesmj run (with fesmj render's defaults) and fesmj compare write into an output folder.
-RUN_NAMES = ("timeseries.csv", "config.json", "run.png", "metrics.json", "failed.json",
-             "timeseries.partial.csv", "video.mp4", "still.png")
-COMPARE_NAMES = ("comparison.csv", "config.json", "comparison.png", "metrics.json")
-#: ``fesmj validate --out``: the report and one figure per protocol
-#: (:data:`fesmj.validation.protocols.PROTOCOLS`).
-VALIDATE_NAMES = ("validation.json", "pendulum.png", "isometric_timing.png",
-                  "force_frequency.png", "force_velocity.png", "fatigue.png", "emd.png")
-#: ``fesmj identify --out``: the fitted preset file, the data against the fit, the report.
-IDENTIFY_NAMES = ("preset.json", "fit.png", "report.json")
-OUTPUT_NAMES = frozenset(RUN_NAMES + COMPARE_NAMES + VALIDATE_NAMES + IDENTIFY_NAMES)
-#: Files fesmj sweep writes into its folder (:mod:`fesmj.sweep`).
-SWEEP_NAMES = frozenset(("runs.csv", "summary.json", "sweep.png"))
-#: The kinds of output folder, their files, and how a message names a folder of each.
-_KINDS = {"run": (OUTPUT_NAMES, "a fesmj run or compare result", "run/compare output folder",
-                  "config.json, metrics.json or time series"),
-          "sweep": (SWEEP_NAMES, "a fesmj sweep", "sweep folder", "runs.csv or summary.json")}
-_TEMPORARY = re.compile(r"^\..+(\.part|\.partial\.mp4|\.probe|\.csv\.partial)$")
-_CSV_HEADERS = {"timeseries.csv": "time_s,angle_deg,angle_ref_deg,",
-                "timeseries.partial.csv": "time_s,angle_deg,angle_ref_deg,",
-                "comparison.csv": "time_s,angle_mujoco_deg,angle_analytic_deg,",
-                "runs.csv": "run,seed,status,"}
-#: Summary keys that every sweep's ``summary.json`` has (:func:`fesmj.sweep.runs.summarise`).
-_SUMMARY_KEYS = ("scenario", "n", "uncertainty", "seed", "parameters", "finished")
 #: The environment variable that hands a child fesmj the folder locks of its parent
 #: (:func:`lock_handover`): the numbers of the inherited descriptors, comma-separated.
 LOCK_HANDOVER_ENV = "FESMJ_INHERITED_FOLDER_LOCKS"
@@ -81,77 +61,6 @@ except ImportError:  # not POSIX: no folder lock
 
 #: Folders this process holds: (st_dev, st_ino) -> [fd, depth]; nested claims reuse the lock.
 _HELD: dict[tuple[int, int], list[int]] = {}
-
-
-def _refuse(out: Path, allowed: str) -> InputError:
-  return InputError("--out", str(out), allowed)
-
-
-def _is_fesmj_file(path: Path) -> bool:
-  """Whether a JSON or CSV file of an output name reads as fesmj wrote it."""
-  try:
-    if path.suffix == ".json":
-      value = json.loads(path.read_text())
-      if not isinstance(value, dict):
-        return False
-      if path.name == "metrics.json":
-        return "scenario" in value
-      if path.name == "summary.json":
-        return all(key in value for key in _SUMMARY_KEYS)
-      command = value.get("command")
-      return isinstance(command, list) and command[:1] == ["fesmj"]
-    with path.open() as f:
-      return f.readline().startswith(_CSV_HEADERS[path.name])
-  except (OSError, UnicodeDecodeError, ValueError):
-    return False
-
-
-def _shown(names: list[str]) -> str:
-  return ", ".join(names[:3]) + (f" and {len(names) - 3} more" if len(names) > 3 else "")
-
-
-def _check_contents(out: Path, kind: str) -> None:
-  """Refuses a folder that holds anything but a fesmj result of ``kind`` (``run``: run or
-  compare; ``sweep``)."""
-  names, _, folder_words, markers = _KINDS[kind]
-  other = "sweep" if kind == "run" else "run"
-  other_names, other_words = _KINDS[other][:2]
-  identified = False
-  others: list[str] = []
-  theirs: list[str] = []
-  theirs_identified = False
-  for entry in sorted(out.iterdir()):
-    name = entry.name
-    if _TEMPORARY.match(name):
-      continue
-    regular = entry.is_file() and not entry.is_symlink()
-    readable = entry.suffix in (".json", ".csv")
-    if name in names:
-      if not regular:
-        raise _refuse(out, f"a folder where fesmj can write {name} (it holds a folder or link of "
-                      "that name; fesmj deletes nothing it did not write)")
-      if readable:
-        if not _is_fesmj_file(entry):
-          raise _refuse(out, f"an empty folder or a fesmj {folder_words} (its {name} was not "
-                        "written by fesmj; fesmj deletes nothing it did not write)")
-        identified = True
-    elif name in other_names and regular and (not readable or _is_fesmj_file(entry)):
-      theirs.append(name)
-      theirs_identified = theirs_identified or readable
-    else:
-      others.append(name)
-  if theirs_identified:
-    raise _refuse(out, f"an empty folder or a fesmj {folder_words} (it holds {other_words}: "
-                  f"{_shown(theirs)}; a folder holds one kind of result, so choose another "
-                  "folder for this one)")
-  others = sorted(others + theirs)
-  if others:
-    raise _refuse(out, f"an empty folder or a fesmj {folder_words} (it holds {_shown(others)}, "
-                  "which fesmj did not write; fesmj deletes nothing it did not write)")
-  named = sorted(e.name for e in out.iterdir() if e.name in names)
-  if named and not identified:
-    raise _refuse(out, f"an empty folder or a fesmj {folder_words} (it holds {', '.join(named)} "
-                  f"but no {markers} written by fesmj; fesmj deletes nothing it did not write)")
 
 
 def _inherited(fd_key: tuple[int, int]) -> bool:
@@ -228,29 +137,53 @@ def _remove_created(created: list[Path]) -> None:
       return
 
 
+#: The folders each active claim of this process created (outermost first), so that a signal
+#: handler that ends the process at once can remove them (:func:`remove_created_now`).
+_CREATED_BY_CLAIMS: list[list[Path]] = []
+
+
+def remove_created_now() -> None:
+  """Removes the folders the active claims created that are still empty: for a signal handler
+  that ends the command at once with ``os._exit`` (which skips the claims' own cleanup), while
+  nothing of the result is written (:mod:`fesmj.outputs.interrupt`)."""
+  for created in reversed(_CREATED_BY_CLAIMS):
+    _remove_created(created)
+
+
 @contextlib.contextmanager
-def claimed(out_dir: str | os.PathLike, *, kind: str = "run") -> Iterator[Path]:
+def claimed(out_dir: str | os.PathLike, *, kind: str = "run",
+            inputs: Sequence[tuple[str, object]] = ()) -> Iterator[Path]:
   """Creates, checks and locks the output folder for the ``with`` block (module docstring);
-  ``kind`` is the result it is for: ``run`` (fesmj run or compare) or ``sweep``.
+  ``kind`` is the result it is for: ``run`` (fesmj run, optimal or compare), ``validate``,
+  ``identify`` or ``sweep``; ``inputs`` the files the command reads, (option, path or None),
+  none of which may lie in the folder.
 
   Raises :class:`InputError` for ``''``, a folder that cannot be created or written, one that is
-  not a fesmj output folder of ``kind``, or one another fesmj holds. Nested claims in one process
-  share the lock. If the block fails and the folder, which this claim created, is still empty,
-  it is removed (with the parents the claim created).
+  not a fesmj output folder of ``kind`` (another kind's result, files fesmj did not write), one
+  holding an input file, or one another fesmj holds. Nested claims in one process share the
+  lock. If the block fails and the folder, which this claim created, is still empty, it is
+  removed (with the parents the claim created).
   """
   from fesmj.outputs.files import make_out_dir
 
-  if kind not in _KINDS:
-    raise ValueError(f"kind must be one of {', '.join(_KINDS)}, not {kind!r}")
+  if kind not in KINDS:
+    raise ValueError(f"kind must be one of {', '.join(KINDS)}, not {kind!r}")
   out, created = make_out_dir(out_dir)
-  key = _lock(out)  # refused: another fesmj holds the folder, which is then not ours to remove
+  _CREATED_BY_CLAIMS.append(created)
   try:
-    _check_contents(out, kind)
+    key = _lock(out)  # refused: another fesmj holds the folder, which is then not ours to remove
+  except BaseException:
+    _CREATED_BY_CLAIMS.remove(created)
+    raise
+  try:
+    check_inputs(out, inputs)
+    check_contents(out, kind)
     yield out
   except BaseException:
     _remove_created(created)  # while still locked: no other fesmj is using it
     raise
   finally:
+    _CREATED_BY_CLAIMS.remove(created)
     _unlock(key)
 
 
@@ -283,29 +216,64 @@ def clear(out: Path) -> None:
     _remove(out / name)
 
 
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+  """SIGINT and SIGTERM held back (blocked, delivered when the block ends) while a complete
+  result replaces the earlier one, so that no signal stops the swap half way."""
+  import signal
+  if not hasattr(signal, "pthread_sigmask"):
+    yield
+    return
+  held = {signal.SIGINT, signal.SIGTERM}
+  previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+  try:
+    yield
+  finally:
+    signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def _write_error(out: Path, name: str, err: OSError) -> InputError:
+  reason = err.strerror or str(err) or type(err).__name__
+  return refuse(out, f"a folder where fesmj can write {name} ({reason}); nothing of this "
+                "result was left in it")
+
+
 def write_result(out_dir: str | os.PathLike,
                  files: Sequence[tuple[str, Callable]]) -> list[Path]:
-  """Writes one result: claims the folder, clears the earlier result, then writes each
-  (name, write(f)) atomically in order (the last marks the result complete). Returns the paths.
+  """Writes one result: claims the folder, writes each (name, write(f)) under a temporary name
+  beside its place, and only once every file is written, with SIGINT and SIGTERM held back,
+  clears the earlier result and renames the new files into place in order (the last marks the
+  result complete). Returns the paths.
 
-  Raises :class:`InputError` if a write fails (disk full, ...), after removing the files of this
-  result it had written.
+  An earlier result is thus never removed before the new one is complete: an interrupt or a
+  failing write (disk full, ...) while the files are written removes the temporary files and
+  leaves the folder as it was. Raises :class:`InputError` if a write fails; a rename that fails
+  (a folder put in the way meanwhile) removes what this result had put in place.
   """
-  from fesmj.outputs.files import atomic_write
+  from fesmj.outputs.files import staged_write
 
-  with claimed(out_dir) as out:
-    clear(out)
+  with claimed(out_dir, kind=kind_of_files([name for name, _ in files])) as out:
+    staged: list[tuple[str, str]] = []  # (temporary path, name), in order
+    try:
+      for name, write in files:
+        staged.append((staged_write(out / name, write), name))
+    except BaseException as err:  # a full disk, an interrupt: the earlier result stays
+      for tmp, _ in staged:
+        _remove(Path(tmp))
+      if not isinstance(err, OSError):
+        raise
+      raise _write_error(out, name, err) from None
     written: list[Path] = []
-    for name, write in files:
+    with _signals_held():
       try:
-        atomic_write(out / name, write)
-      except BaseException as err:  # a full disk, an interrupt: no half result stays
+        clear(out)
+        for tmp, name in staged:
+          os.replace(tmp, out / name)
+          written.append(out / name)
+      except OSError as err:
         for path in written:
           _remove(path)
-        if not isinstance(err, OSError):
-          raise
-        reason = err.strerror or str(err) or type(err).__name__
-        raise _refuse(out, f"a folder where fesmj can write {name} ({reason}); nothing of this "
-                      "result was left in it") from None
-      written.append(out / name)
+        for tmp, _ in staged:
+          _remove(Path(tmp))
+        raise _write_error(out, name, err) from None
     return written

@@ -29,7 +29,14 @@ from fesmj.errors import InputError
 from fesmj.records import parse_decimal
 
 __all__ = ["Reference", "StepReference", "GaitReference", "TabulatedReference",
-           "winter_knee_flexion", "GaitFit", "fit_gait", "load_reference_csv"]
+           "winter_knee_flexion", "GaitFit", "fit_gait", "load_reference_csv",
+           "MAX_REFERENCE_ROWS"]
+
+#: Most rows (blank ones included) a reference CSV may have after its header [choice]: a sample
+#: every 0.2 ms over the longest run fesmj takes (200 s, fesmj.loop.records.MAX_PHYSICS_STEPS at
+#: the default 1e-4 s step), finer than any reference needs; the reader holds about 300 bytes a
+#: row, so it stays near 300 MB, where a 10-million-row file took 5.5 GB.
+MAX_REFERENCE_ROWS = 1_000_000
 
 
 class Reference(Protocol):
@@ -336,7 +343,14 @@ def load_reference_csv(path: str | Path, *,
     # utf-8-sig: Excel's "CSV UTF-8" starts with a byte-order mark, which is not part of the header.
     with path.open(newline="", encoding="utf-8-sig") as f:
       reader = csv.reader(f)
-      rows = [(reader.line_num, row) for row in reader]
+      rows = []
+      for row in reader:  # bounded while reading: a huge file is refused before it is held
+        if len(rows) > MAX_REFERENCE_ROWS:  # the header and MAX_REFERENCE_ROWS rows are held
+          raise InputError(f"{source}: rows", f"over {MAX_REFERENCE_ROWS:,} (line "
+                           f"{reader.line_num})", f"at most {MAX_REFERENCE_ROWS:,} rows after "
+                           "the header (a sample every 0.2 ms of the longest run fesmj takes, "
+                           "200 s)")
+        rows.append((reader.line_num, row))
   except OSError as err:
     raise InputError("--reference", str(path), f"a readable CSV file ({err.strerror})") from None
   except (UnicodeDecodeError, csv.Error) as err:

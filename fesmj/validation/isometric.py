@@ -45,8 +45,10 @@ def train_inputs(stim: StimulationParams, muscle: MuscleParams, *, current_ma: f
   from fesmj.loop.delivery import deliver, make_pipeline
   from fesmj.sensors import SensorParams
   from fesmj.stimulator import STIM_MAX_PULSE_WIDTH_US
+  from fesmj.loop.records import steps_for
   f = stim.frequency_hz if frequency_hz is None else frequency_hz
-  n = int(round(duration_s / timestep_s))
+  # At most MAX_PHYSICS_STEPS steps, checked before the per-step arrays are made.
+  n = steps_for(duration_s, timestep_s)
   h = timestep_s
   pipe = make_pipeline(types.SimpleNamespace(quadriceps=muscle, hamstrings=muscle), stim,
                        SensorParams(), timestep_s=h, n_steps=n, control_period_steps=1, seed=0)
