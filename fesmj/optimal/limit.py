@@ -12,7 +12,10 @@ The figure reported (``rms_error_deg``) is the replay's on the chosen backend; t
 own prediction and the replay's deviation from it are reported beside it. The optimiser knows
 the whole reference and the exact model, so its replayed error bounds from below what a
 feedback controller can reach on that loop (up to the optimiser finding a local optimum: IPOPT
-is a local method, and the problem is not convex).
+is a local method, and the problem is not convex), where IPOPT converged: a solve stopped
+before a KKT point (``optimal.converged`` false beside IPOPT's ``ipopt_status`` in the metrics;
+``fesmj optimal`` then says NOT CONVERGED and exits with status 5) replays the last sequence
+it had, whose error is only an upper bound on the limit.
 
 The ideal stimulator has no pulse clock: the optimiser holds each value for ``opt.period_s``
 (default 10 ms, a choice), and the replay samples at that period.
