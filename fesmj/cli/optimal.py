@@ -115,6 +115,7 @@ def _print_summary(m) -> None:
         f"mA; charge: quadriceps {q['quadriceps']:.3f} mC, hamstrings {q['hamstrings']:.3f} mC",
         flush=True)
 
+
 #: The exit status of an optimum IPOPT did not converge to (its outputs written as usual).
 UNCONVERGED_STATUS = 5
 
