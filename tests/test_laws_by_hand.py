@@ -218,6 +218,7 @@ def test_pid_by_hand():
 H = 1e-4  # the paper plant's physics step (s)
 EMD_Q_S, EMD_H_S = 0.0123, 0.0071  # distinct delays: 123 and 71 physics steps
 ONSET_S = 0.02345  # off the step grid: the first step after it is 235
+LATENCIES_S = [0.0, 0.0037]  # none, and the command latency of 37 physics steps
 
 
 def _delayed_plant():
@@ -229,13 +230,13 @@ def _first_nonzero(values, floor=0.0):
   return int(np.flatnonzero(np.abs(values) > floor)[0])
 
 
-def _assert_onset(sim, muscle):
-  """The stimulation of ``muscle`` (0 quadriceps, 1 hamstrings; the other silent) starts at
-  step n0; its inputs (alpha) change at step n0 + d / h, the inputs of row n being those held
-  over step n; its force first differs from 0 in the row after (the state after that step).
-  Exact steps, no slack."""
+def _assert_onset(sim, muscle, latency_s):
+  """The stimulation of ``muscle`` (0 quadriceps, 1 hamstrings; the other silent) is commanded
+  at step n_c, delivered at n0 = n_c + latency / h; its inputs (alpha) change at step
+  n0 + d / h, the inputs of row n being those held over step n; its force first differs from 0
+  in the row after (the state after that step). Exact steps, no slack."""
   assert sim.timestep_s == H
-  n0 = math.floor(ONSET_S / H) + 1
+  n0 = math.floor(ONSET_S / H) + 1 + round(latency_s / H)
   assert _first_nonzero(sim.current_ma[:, muscle]) == n0
   at = n0 + round((EMD_Q_S, EMD_H_S)[muscle] / H)
   # the other muscle silent until the force has risen (a closed loop may brake after it)
@@ -246,23 +247,26 @@ def _assert_onset(sim, muscle):
   assert _first_nonzero(sim.force_n[:, muscle], 1e-9) == at + 1
 
 
+@pytest.mark.parametrize("latency_s", LATENCIES_S)
 @pytest.mark.parametrize("muscle", [0, 1])
 @pytest.mark.parametrize("backend", ["mujoco", "analytic"])
-def test_emd_onset_is_the_exact_physics_step_open_loop(backend, muscle, stim):
+def test_emd_onset_is_the_exact_physics_step_open_loop(backend, muscle, latency_s):
   def command(t):
     on = 93.0 if t > ONSET_S else 0.0
     return fesmj.StimulationCommand(*((on, 0.0) if muscle == 0 else (0.0, on)))
-  sim = fesmj.simulate(_delayed_plant(), stim, fesmj.open_loop(command), duration_s=0.04,
+  stim = fesmj.StimulationParams(command_latency_s=latency_s)
+  sim = fesmj.simulate(_delayed_plant(), stim, fesmj.open_loop(command), duration_s=0.05,
                        backend=backend, control_period_steps=1, acceleration="plain")
-  _assert_onset(sim, muscle)
+  _assert_onset(sim, muscle, latency_s)
 
 
 @pytest.mark.parametrize("acceleration", [
     "plain", pytest.param("compiled", marks=[needs_numba, pytest.mark.slow])])  # compiles loops
 @pytest.mark.parametrize("backend", ["mujoco", "analytic"])
 @pytest.mark.parametrize("muscle, target_deg", [(0, 55.0), (1, 120.0)])
+@pytest.mark.parametrize("latency_s", LATENCIES_S)
 def test_emd_onset_is_the_exact_physics_step_in_both_loops(backend, acceleration, muscle,
-                                                           target_deg):
+                                                           target_deg, latency_s):
   # The direct law at rest is silent (s = 0); at the reference's step it drives one muscle at
   # once, I = min(tau V_M / u_nom, 1) I_max, the other not at all (xi = 0). "compiled" runs
   # the compiled loop (its delivery stage compiled), "plain" the Python loop.
@@ -274,8 +278,10 @@ def test_emd_onset_is_the_exact_physics_step_in_both_loops(backend, acceleration
   if acceleration == "compiled":
     assert fast.supports(ctrl, backend, None)
   loop = ClosedLoop(ctrl, StepReference(holds=((ONSET_S, 1.0, target_deg),)))
-  sim = fesmj.simulate(_delayed_plant(), fesmj.StimulationParams(max_current_ma=I_MAX), loop,
-                       duration_s=0.04, backend=backend, acceleration=acceleration)
-  _assert_onset(sim, muscle)
+  stim = fesmj.StimulationParams(max_current_ma=I_MAX, command_latency_s=latency_s)
+  sim = fesmj.simulate(_delayed_plant(), stim, loop, duration_s=0.05, backend=backend,
+                       acceleration=acceleration)
+  _assert_onset(sim, muscle, latency_s)
   drive = min((TAU1, TAU2)[muscle] * 0.9 / U_NOM, 1.0) * I_MAX
-  assert sim.current_ma[math.floor(ONSET_S / H) + 1, muscle] == pytest.approx(drive, rel=1e-12)
+  delivered = math.floor(ONSET_S / H) + 1 + round(latency_s / H)
+  assert sim.current_ma[delivered, muscle] == pytest.approx(drive, rel=1e-12)
