@@ -283,3 +283,11 @@ def test_the_config_of_a_real_optimal_folder_is_refused_and_names_its_command(
                            earlier_run)
   assert "open-loop replay" in line, line
   assert line.endswith(f"rerun it with: {shlex.join(['fesmj', *argv])}"), line
+
+
+@pytest.mark.parametrize("bound", ["9_00,1100", "900", "900,1e999", "٩٠٠,1100"])
+def test_identify_bounds_are_two_plain_decimals(capsys, tmp_path, bound):
+  argv = ["identify", str(tmp_path / "rec.csv"), "--fit", "quadriceps.max_force_n",
+          "--bound", f"quadriceps.max_force_n={bound}"]
+  line = _one_error_line(capsys, argv)
+  assert f"--bound quadriceps.max_force_n='{bound}'" in line and "plain decimals" in line, line

@@ -50,15 +50,15 @@ def add_parser(sub) -> None:
 
 def _bounds(items: list[str]) -> dict[str, tuple[float, float]]:
   from fesmj.config import parse_override_args
+  from fesmj.records import parse_decimal
   out = {}
   for key, text in parse_override_args(items).items():
-    lo, sep, hi = text.partition(",")
-    try:
-      out[key] = (float(lo), float(hi))
-    except ValueError:
-      raise InputError(f"--bound {key}", text, "LO,HI: two numbers") from None
-    if not sep:
-      raise InputError(f"--bound {key}", text, "LO,HI: two numbers")
+    lo, _, hi = text.partition(",")
+    try:  # plain decimals (fesmj.records.parse_decimal): "1_000" is not read as 1000
+      out[key] = (parse_decimal(lo, f"--bound {key}"), parse_decimal(hi, f"--bound {key}"))
+    except InputError:
+      raise InputError(f"--bound {key}", text, "LO,HI: two finite numbers written as plain "
+                       "decimals (0.5, 1e-3)") from None  # without a comma, HI is ""
   return out
 
 
