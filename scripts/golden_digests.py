@@ -8,10 +8,17 @@ was recorded, like the others, on the code before the restructuring (commit c99b
 results are the reference); ``--check`` (the default) recomputes and compares, exiting 1 on any
 difference. ``tests/test_golden.py`` runs the same check per case.
 
+The digests hold bit for bit only on the versions they were recorded or verified with. Beside
+them, each case's numbers (every number of its metrics JSON, every numeric cell of a sweep's
+``runs.csv``, without wall-clock fields) are stored in ``tests/data/golden_metrics.json``
+(``--write-metrics``), and checked on any versions within :data:`METRICS_RTOL`: the
+version-tolerant golden, which never skips.
+
 Usage::
 
   python scripts/golden_digests.py --write [--only CASE ...]
   python scripts/golden_digests.py --add-versions   # all the same here: these versions hold too
+  python scripts/golden_digests.py --write-metrics  # store the numbers (version-tolerant golden)
   python scripts/golden_digests.py [--only CASE ...]
 """
 
@@ -27,6 +34,17 @@ import tempfile
 from pathlib import Path
 
 GOLDEN = Path(__file__).resolve().parents[1] / "tests" / "data" / "golden_digests.json"
+GOLDEN_METRICS = GOLDEN.with_name("golden_metrics.json")
+
+#: Relative tolerance of the version-tolerant golden, with an absolute floor of
+#: :data:`METRICS_ATOL` (in the metric's own unit: deg, N, s, mA, mC) for the metrics that are
+#: themselves round-off, such as the two backends' largest difference (1e-14 deg). Measured: the
+#: paper's runs differ by at most 2e-16 relative between OpenBLAS kernels (31.71563889263873
+#: against ...736 on the gait), so 1e-9 sits far above round-off and its amplification by a
+#: switching law over a few thousand samples, and far below any change of the physics or the
+#: laws, which moves a metric by 1e-4 or more.
+METRICS_RTOL = 1e-9
+METRICS_ATOL = 1e-9
 
 #: case name -> (argv after ``fesmj``, or a list of them run in turn; files to hash). ``{out}``
 #: is the case's output folder.
@@ -96,8 +114,47 @@ def _digest(path: Path) -> str:
   return hashlib.sha256(data).hexdigest()
 
 
-def case_digests(name: str) -> dict[str, str]:
-  """Runs case ``name`` and returns {file: sha256}."""
+def _numbers(value, prefix: str = "") -> dict[str, float]:
+  """Every number of a JSON value by its '/'-separated path (booleans and strings left out)."""
+  if isinstance(value, dict):
+    out = {}
+    for k, v in value.items():
+      out.update(_numbers(v, f"{prefix}{k}/"))
+    return out
+  if isinstance(value, list):
+    out = {}
+    for i, v in enumerate(value):
+      out.update(_numbers(v, f"{prefix}{i}/"))
+    return out
+  if isinstance(value, (int, float)) and not isinstance(value, bool):
+    return {prefix.rstrip("/"): float(value)}
+  return {}
+
+
+def _file_numbers(path: Path) -> dict[str, float]:
+  """The numbers of one output file that the version-tolerant golden compares: a metrics
+  JSON's (without wall-clock fields), a sweep's ``runs.csv`` numeric cells by row and column;
+  none for images and time series (their digests hold them)."""
+  if path.suffix == ".json":
+    return _numbers(_strip_wall(json.loads(path.read_text())))
+  if path.name == "runs.csv":
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    out = {}
+    for r, row in enumerate(lines[1:]):
+      for name, cell in zip(header, row.split(",")):
+        if name.startswith("wall"):
+          continue
+        try:
+          out[f"{r}/{name}"] = float(cell)
+        except ValueError:
+          pass
+    return out
+  return {}
+
+
+def case_results(name: str) -> tuple[dict[str, str], dict[str, float]]:
+  """Runs case ``name`` once: ({file: sha256}, {file/path: number}) (:func:`_file_numbers`)."""
   from fesmj.cli import main
 
   argv, files = CASES[name]
@@ -108,7 +165,33 @@ def case_digests(name: str) -> dict[str, str]:
         status = main([a.replace("{out}", str(out)) for a in command])
       if status != 0:
         raise RuntimeError(f"case {name} exited {status}")
-    return {f: _digest(out / f) for f in files}
+    digests = {f: _digest(out / f) for f in files}
+    numbers = {f"{f}/{k}": v for f in files for k, v in _file_numbers(out / f).items()}
+    return digests, numbers
+
+
+def case_digests(name: str) -> dict[str, str]:
+  """Runs case ``name`` and returns {file: sha256}."""
+  return case_results(name)[0]
+
+
+def largest_relative_difference(got: dict[str, float], stored: dict[str, float]) -> float:
+  """The largest |got - stored| / max(|stored|, METRICS_ATOL) over the numbers both hold."""
+  return max((abs(got[k] - v) / max(abs(v), METRICS_ATOL) for k, v in stored.items() if k in got),
+             default=0.0)
+
+
+def metric_differences(got: dict[str, float], stored: dict[str, float]) -> list[str]:
+  """One line per number that is missing, new, or off by more than the tolerance."""
+  problems = []
+  for key in sorted(set(got) | set(stored)):
+    if key not in got:
+      problems.append(f"{key}: stored {stored[key]!r}, not computed")
+    elif key not in stored:
+      problems.append(f"{key}: computed {got[key]!r}, not stored")
+    elif not abs(got[key] - stored[key]) <= METRICS_ATOL + METRICS_RTOL * abs(stored[key]):
+      problems.append(f"{key}: computed {got[key]!r}, stored {stored[key]!r}")
+  return problems
 
 
 def current_versions() -> dict[str, str]:
@@ -123,15 +206,28 @@ def main(argv: list[str] | None = None) -> int:
   parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
   parser.add_argument("--write", action="store_true", help="store the digests (reference run)")
   parser.add_argument("--only", nargs="*", default=None, help="cases to run (default all)")
+  parser.add_argument("--write-metrics", action="store_true",
+                      help="store the cases' numbers for the version-tolerant golden "
+                           f"({GOLDEN_METRICS.name})")
   parser.add_argument("--add-versions", action="store_true",
                       help="after a check of every case that finds all the same, record this "
                            "interpreter's versions as ones the digests hold for")
   args = parser.parse_args(argv)
   names = args.only or list(CASES)
   stored = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
+  stored_numbers = json.loads(GOLDEN_METRICS.read_text()) if GOLDEN_METRICS.exists() else {}
   bad = 0
   for name in names:
-    got = case_digests(name)
+    got, numbers = case_results(name)
+    if args.write_metrics:
+      stored_numbers[name] = numbers
+    elif name in stored_numbers and metric_differences(numbers, stored_numbers[name]):
+      bad += 1
+      print(f"{name}: NUMBERS DIFFER: " + "; ".join(
+          metric_differences(numbers, stored_numbers[name])[:5]))
+    elif name in stored_numbers:
+      print(f"{name}: numbers within tolerance (largest relative difference "
+            f"{largest_relative_difference(numbers, stored_numbers[name]):.1e})")
     if args.write:
       stored[name] = got
       print(f"{name}: recorded")
@@ -140,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
       print(f"{name}: DIFFERS {got} != {stored.get(name)}")
     else:
       print(f"{name}: same")
+  if args.write_metrics:
+    stored_numbers["_versions"] = current_versions()
+    GOLDEN_METRICS.write_text(json.dumps(stored_numbers, indent=1, sort_keys=True) + "\n")
   if args.write:
     stored["_versions"] = current_versions()
     stored["_also_verified"] = []

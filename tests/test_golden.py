@@ -5,10 +5,17 @@ whose results are the reference (the versions it ran on are stored beside the di
 test reruns each case (``fesmj run`` on both backends and every controller, ``fesmj compare`` on
 every scenario, ``fesmj sweep`` with a seed, a ``fesmj render`` still) and compares the CSV,
 metrics and image digests.
+
+The digests hold only on the versions they were recorded or verified with; on others the digest
+check skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned
+versions of ``.ci/constraints.txt``), which makes a version mismatch or a missing OpenGL a
+failure. The same run is then held to the version-tolerant golden (``golden_metrics.json``:
+every number of the case's metrics within ``METRICS_RTOL``), which never skips.
 """
 
 import importlib.util
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -18,22 +25,48 @@ _spec = importlib.util.spec_from_file_location("golden_digests", ROOT / "scripts
 golden = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(golden)
 STORED = json.loads(golden.GOLDEN.read_text())
+STORED_NUMBERS = json.loads(golden.GOLDEN_METRICS.read_text())
+REQUIRE = os.environ.get("FESMJ_REQUIRE_GOLDEN") == "1"
 
 
-def test_every_case_has_a_recorded_digest():
-  assert sorted(golden.CASES) == sorted(k for k in STORED if not k.startswith("_"))
+def _skip_or_fail(reason: str):
+  if REQUIRE:
+    pytest.fail(f"FESMJ_REQUIRE_GOLDEN=1 but {reason}")
+  pytest.skip(reason)
+
+
+def test_every_case_has_a_recorded_digest_and_numbers():
+  cases = sorted(golden.CASES)
+  assert cases == sorted(k for k in STORED if not k.startswith("_"))
+  assert cases == sorted(k for k in STORED_NUMBERS if not k.startswith("_"))
+  # Every case but the still frame has numbers to hold on any versions.
+  assert all(STORED_NUMBERS[c] for c in cases if not c.startswith("render")), cases
+
+
+def test_metric_differences_catch_a_change_beyond_the_tolerance():
+  stored = {"a": 31.715638892638736, "b": 0.0}
+  near = {"a": stored["a"] * (1 + golden.METRICS_RTOL / 10), "b": golden.METRICS_ATOL / 10}
+  assert golden.metric_differences(near, stored) == []
+  far = {"a": stored["a"] * (1 + golden.METRICS_RTOL * 10), "b": 0.0}
+  assert [p.split(":")[0] for p in golden.metric_differences(far, stored)] == ["a"]
+  assert golden.metric_differences({"a": stored["a"]}, stored) == ["b: stored 0.0, not computed"]
+  nan = {"a": float("nan"), "b": 0.0}
+  assert [p.split(":")[0] for p in golden.metric_differences(nan, stored)] == ["a"]
 
 
 @pytest.mark.parametrize("case", sorted(golden.CASES))
 def test_outputs_match_recorded_digests(case):
-  versions = golden.verified_versions(STORED)
-  if golden.current_versions() not in versions:
-    pytest.skip(f"digests hold for {versions}, this is {golden.current_versions()}")
   if case.startswith("render"):
     from fesmj.errors import GLUnavailable
     from fesmj.render import check_gl
     try:
       check_gl()
     except GLUnavailable as err:
-      pytest.skip(f"needs offscreen OpenGL: {err}")
-  assert golden.case_digests(case) == STORED[case]
+      _skip_or_fail(f"needs offscreen OpenGL: {err}")
+  digests, numbers = golden.case_results(case)
+  # The version-tolerant golden first: it holds on any versions.
+  assert golden.metric_differences(numbers, STORED_NUMBERS[case]) == []
+  versions = golden.verified_versions(STORED)
+  if golden.current_versions() not in versions:
+    _skip_or_fail(f"digests hold for {versions}, this is {golden.current_versions()}")
+  assert digests == STORED[case]
