@@ -280,6 +280,17 @@ def test_a_new_result_replaces_the_old_only_once_complete(tmp_path):
   assert _folder_bytes(out) == before  # the old result whole, no temporary file left
 
 
+def test_a_rerun_removes_the_part_files_a_killed_run_left(capsys, run_dir):
+  stale = run_dir / ".metrics.json.k1ll3d.part"
+  stale.write_bytes(b"half of a metrics.json")
+  kept = run_dir / ".video.partial.mp4"  # a render's name: not a result file's temporary
+  kept.write_bytes(b"a render's")
+  assert main(QUICK_RUN + ["--no-plots", "--duration-s", "0.25", "--out", str(run_dir)]) == 0
+  capsys.readouterr()
+  assert sorted(p.name for p in run_dir.iterdir()) == [
+      ".video.partial.mp4", "config.json", "metrics.json", "timeseries.csv"]
+
+
 def test_run_restores_the_signal_handlers_it_had(capsys, tmp_path):
   def mine(signum, frame):
     del signum, frame

@@ -31,7 +31,9 @@ sweep. fesmj
 
 Temporary names of interrupted writes (``.NAME.*.part``, ``.NAME.partial.mp4``, ``.NAME.probe``,
 a sweep's ``.runs.csv.partial``) are fesmj's too: they are allowed in the folder and left alone
-(a render or a sweep may be writing them).
+(a render or a sweep may be writing them), but for the ``.NAME.*.part`` of a result's files,
+which only a fesmj killed while writing leaves: :func:`write_result` removes them under the
+folder's lock.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.outputs.files`, :mod:`fesmj.outputs.kinds`.
 """
@@ -216,6 +218,15 @@ def clear(out: Path) -> None:
     _remove(out / name)
 
 
+def _remove_stale_parts(out: Path) -> None:
+  """Removes the ``.NAME.*.part`` files of result files a killed fesmj left in ``out`` (SIGKILL,
+  a power cut), which this process holds locked: no other fesmj is writing them now."""
+  for entry in out.iterdir():
+    name = entry.name
+    if name.endswith(".part") and any(name.startswith(f".{result}.") for result in OUTPUT_NAMES):
+      _remove(entry)
+
+
 @contextlib.contextmanager
 def _signals_held() -> Iterator[None]:
   """SIGINT and SIGTERM held back (blocked, delivered when the block ends) while a complete
@@ -253,6 +264,7 @@ def write_result(out_dir: str | os.PathLike,
   from fesmj.outputs.files import staged_write
 
   with claimed(out_dir, kind=kind_of_files([name for name, _ in files])) as out:
+    _remove_stale_parts(out)  # (before this result stages its own)
     staged: list[tuple[str, str]] = []  # (temporary path, name), in order
     try:
       for name, write in files:
