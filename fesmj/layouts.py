@@ -267,8 +267,9 @@ ENV_RUNNING, ENV_LEFT_RANGE, ENV_DIVERGED = 0, 1, 2
 
 #: An episode's floats for the compiled action mapping, reward and observation: the reward's
 #: error scale (deg) and charge weight (-), the most charge both muscles take per physics step
-#: (mA us), the joint range (rad, rad), F0 of quadriceps and hamstrings (N), the pulse-width
-#: range of the action (us, us), the device's current ceiling (mA), the charge bound (mA us).
+#: (mA us), the safety range (rad, rad; -inf, inf without one: EnvOptions.safety_range_deg),
+#: F0 of quadriceps and hamstrings (N), the pulse-width range of the action (us, us), the
+#: device's current ceiling (mA), the charge bound (mA us).
 ENV_FLOATS = ("error_scale_deg", "charge_weight", "top_charge_ma_us", "range_low_rad",
               "range_high_rad", "max_force_q_n", "max_force_h_n", "pulse_width_low_us",
               "pulse_width_high_us", "current_ceiling_ma", "charge_bound_ma_us")

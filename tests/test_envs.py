@@ -295,23 +295,87 @@ def test_delivered_stimulation_lies_on_the_device_grid_and_pulse_width_action():
                      np.round(log[:, 3] / profile.pulse_width_step_us), atol=1e-9)
 
 
-def test_leaving_the_joint_range_terminates_with_the_time_and_angle():
-  env = gymnasium.make(ENV).unwrapped  # paper knee: full hamstrings flexes it to the stop
+def test_the_joint_stop_does_not_terminate_the_knee_rests_on_it():
+  """Full hamstrings flex the paper knee onto its 150 deg stop, full quadriceps extend it onto
+  0 deg: MuJoCo's joint limit holds it there, a normal state, and the episode goes on."""
+  env = gymnasium.make(ENV).unwrapped
+  lo, hi = (math.degrees(v) for v in env.task.range_rad)
+  for action, stop in (([-1.0, 1.0], hi), ([1.0, -1.0], lo)):
+    env.reset(seed=0)
+    for _ in range(200):  # 4 s, of which the knee spends most on the stop
+      obs, _, term, trunc, info = env.step(np.array(action))
+      assert not (term or trunc) and env.observation_space.contains(obs)
+    angle = np.degrees(env.episode.log[:env.episode.bounds[env.episode.k] + 1, 0])
+    assert abs(angle[-1] - stop) < 0.5  # resting on the stop (measured: within 0.004 deg)
+    assert "left_range" not in info and env.mujoco_warnings() == {}
+
+
+@pytest.mark.parametrize("action, side", [([-1.0, 1.0], "high"), ([1.0, -1.0], "low")])
+def test_leaving_the_opt_in_safety_range_terminates_with_the_time_and_angle(action, side):
+  env = gymnasium.make(ENV, safety_range_deg=(20.0, 125.0)).unwrapped  # rest: 90 deg
   env.reset(seed=0)
   for _ in range(200):
-    _, _, term, trunc, info = env.step(np.array([-1.0, 1.0]))
+    _, _, term, trunc, info = env.step(np.array(action))
     if term or trunc:
       break
   assert term and not trunc
-  hi = math.degrees(env.task.range_rad[1])
   left = info["left_range"]
-  assert left["angle_deg"] > hi and 0 < left["time_s"] <= info["time_s"]
-  n = round(left["time_s"] / env.task.h)  # the first physics step past the stop
+  outside = (lambda a: a > 125.0) if side == "high" else (lambda a: a < 20.0)
+  assert outside(left["angle_deg"]) and 0 < left["time_s"] <= info["time_s"]
+  n = round(left["time_s"] / env.task.h)  # the first physics step outside the range
   log = np.degrees(env.episode.log[:, 0])
-  assert log[n] == pytest.approx(left["angle_deg"], abs=0) and log[n - 1] <= hi
+  assert log[n] == pytest.approx(left["angle_deg"], abs=0) and 20.0 <= log[n - 1] <= 125.0
   assert "metrics" in info
   with pytest.raises(RuntimeError, match="reset"):
     env.step(np.array([0.0, 0.0]))
+
+
+@pytest.mark.parametrize("options", [{}, {"profile": "clinical"}], ids=["default", "clinical"])
+def test_an_episode_under_random_actions_reaches_its_time_limit(options):
+  """Uniform random actions on the whole box (the knee reaches its stops): the single env and
+  every sub-env of the vector env run to the scenario's end and truncate, never terminate."""
+  env = gymnasium.make(ENV, **options)
+  env.action_space.seed(1)
+  env.reset(seed=1)
+  steps = 0
+  while True:
+    _, _, term, trunc, info = env.step(env.action_space.sample())
+    steps += 1
+    if term or trunc:
+      break
+  n_env_steps = env.unwrapped.episode.n_env_steps
+  assert trunc and not term and steps == n_env_steps
+  assert info["time_s"] == pytest.approx(env.unwrapped.task.scenario.duration_s, abs=1e-9)
+  vec = gymnasium.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point", **options)
+  vec.action_space.seed(2)
+  vec.reset(seed=2)
+  for step in range(1, n_env_steps + 1):
+    _, _, term_v, trunc_v, _ = vec.step(vec.action_space.sample())
+    assert not term_v.any() and trunc_v.all() == (step == n_env_steps)
+  vec.close()
+
+
+def test_a_diverging_state_still_terminates_in_the_single_and_the_vector_env():
+  """A velocity past MuJoCo's bound (1e10) makes MuJoCo reset its data: the env ends the
+  episode as diverged, with the time and the last finite state."""
+  env = gymnasium.make(ENV).unwrapped
+  env.reset(seed=0)
+  for _ in range(3):
+    env.step(np.array([-0.5, -0.7]))
+  env.data.qvel[env.episode.plant.dof_adr] = 1e12
+  _, _, term, trunc, info = env.step(np.array([-0.5, -0.7]))
+  assert term and not trunc and "diverged" in info and "left_range" not in info
+  assert info["diverged"]["time_s"] == pytest.approx(3 * 0.02 + env.task.h, abs=1e-9)
+  vec = gymnasium.make_vec(ENV, num_envs=2, vectorization_mode="vector_entry_point")
+  vec.reset(seed=0)
+  nq = vec.task.plant.model.nq
+  state = np.array(vec.batch.state)
+  state[1, 1 + nq + vec.task.plant.dof_adr] = 1e12  # sub-env 1's velocity (mjSTATE_INTEGRATION)
+  vec.batch.state[:] = state
+  _, _, term_v, trunc_v, info_v = vec.step(np.full((2, 2), -0.6))
+  assert term_v.tolist() == [False, True] and not trunc_v.any()
+  assert info_v["_diverged"].tolist() == [False, True]
+  vec.close()
 
 
 def test_segment_sense_stops_at_the_first_bad_record():
@@ -468,14 +532,21 @@ def test_step_refuses_a_taken_callback_slot_and_loses_nothing(slot):
   assert _slots_empty() and _no_callbacks()
 
 
+@pytest.mark.slow
 def test_env_bench_reports_steps_per_second_and_overhead():
+  """Random actions with the resets timed (an episode's 600 steps and its reset; the vector
+  env's next step autoresets, a step without physics), and the single env without them."""
   from fesmj.envs.bench import run_env_bench
   report = run_env_bench(rounds=1, vector_envs=2)
-  for name in ("single", "vector_1_thread", "vector_2_threads"):
-    row = report["rows"][name]
+  rows = report["rows"]
+  for name, steps in (("single", 600), ("single_no_reset", 600), ("vector_1_thread", 601),
+                      ("vector_2_threads", 601)):
+    row = rows[name]
     assert row["env_steps_per_s"] > 0 and row["ratio_to_plain"] > 0
-    assert row["physics_steps_per_env_step"] == pytest.approx(20.0)
-  assert report["rows"]["vector_2_threads"]["num_envs"] == 2
+    assert row["env_steps_timed"] == steps and row["resets_timed"] == (name != "single_no_reset")
+    # every episode ran to its time limit under random actions: 12 s of 1 ms physics steps
+    assert row["physics_steps_per_env_step"] * steps == pytest.approx(12000, rel=1e-12)
+  assert rows["vector_2_threads"]["num_envs"] == 2
 
 
 def test_vector_env_refuses_actions_that_are_not_real_numbers():
@@ -483,9 +554,175 @@ def test_vector_env_refuses_actions_that_are_not_real_numbers():
   vec.reset(seed=0)
   for bad in (np.array([[0.1 + 1j, 0.0], [0.0, 0.0]]),
               np.ma.masked_array([[0.1, 0.0], [0.0, 0.0]], mask=[[1, 0], [0, 0]]),
-              [["a", "b"], ["c", "d"]], np.zeros((2, 3)), [[0.0, float("nan")], [0.0, 0.0]]):
+              [["a", "b"], ["c", "d"]], np.zeros((2, 3)), [[0.0, float("nan")], [0.0, 0.0]],
+              [["1", "1"], ["1", "1"]], ["11", "11"], [b"\x01\x01", b"\x01\x01"],
+              {0: [1, 1], 1: [1, 1]}, [[True, False], [False, True]]):
     with pytest.raises(InputError, match="action") as err:
       vec.step(bad)
     assert "\n" not in str(err.value)
   assert all(e.k == 0 for e in vec.episodes)  # nothing stepped
   vec.close()
+
+
+# --- bad input: sizes, actions that only look like numbers, option precedence (issue 22) -----
+
+@pytest.mark.parametrize("make, field, allowed", [
+    (lambda: gymnasium.make(ENV, preview=10**8), "preview", "<= 1000"),
+    (lambda: gymnasium.make_vec(ENV, num_envs=10**7, vectorization_mode="vector_entry_point"),
+     "num_envs", "<= 4,096"),
+    (lambda: gymnasium.make_vec(ENV, num_envs=2, nthread=10**6,
+                                vectorization_mode="vector_entry_point"), "nthread", "<= 256"),
+    # 4,096 sub-envs of a 200 s episode at 1 ms: about 9 MiB each, 36 GiB together
+    (lambda: gymnasium.make_vec(ENV, num_envs=4096, vectorization_mode="vector_entry_point",
+                                overrides={"scenario.duration_s": "200"}), "num_envs",
+     "at most 4 GiB"),
+    (lambda: gymnasium.make(ENV, timestep_s=1e-9), "timestep_s", "2,000,000 physics steps"),
+    (lambda: gymnasium.make(ENV, overrides={"scenario.duration_s": "1e9"}),
+     "scenario.duration_s", "2,000,000 physics steps")])
+def test_sizes_from_user_input_are_bounded_before_allocating(make, field, allowed):
+  with pytest.raises(InputError) as err:
+    make()
+  assert err.value.field == field and allowed in str(err.value)
+  assert "\n" not in str(err.value)
+
+
+def test_sizes_at_their_bounds_are_taken():
+  from fesmj.envs.options import MAX_PREVIEW
+  env = gymnasium.make(ENV, preview=MAX_PREVIEW)
+  obs, _ = env.reset(seed=0)
+  assert obs.shape == (3 + MAX_PREVIEW,) and env.observation_space.contains(obs)
+  assert obs[-1] == pytest.approx(env.unwrapped.task.ref[-1], abs=0)  # past the end: the last
+  vec = gymnasium.make_vec(ENV, num_envs=3, nthread=3, vectorization_mode="vector_entry_point",
+                           overrides=SHORT)
+  assert vec.reset(seed=0)[0].shape == (3, 8)
+  vec.close()
+
+
+@pytest.mark.parametrize("value", [(10.0,), (50.0, 10.0), ("a", 3.0), (float("nan"), 3.0),
+                                   (0.0, float("inf")), 120.0, (True, 90.0)])
+def test_a_bad_safety_range_is_one_error_naming_it(value):
+  with pytest.raises(InputError, match="safety_range_deg") as err:
+    gymnasium.make(ENV, safety_range_deg=value)
+  assert "low < high" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_actions_that_only_look_like_numbers_are_refused():
+  """A string, bytes, a dict (its keys), a set or strings of digits iterate into numbers
+  without being a stimulation; so do booleans. Each is one InputError naming the action, and
+  nothing of the episode changes."""
+  env = gymnasium.make(ENV).unwrapped
+  env.reset(seed=0)
+  env.step(np.array([-0.5, -0.8]))
+  k, log, res = env.episode.k, env.episode.log.copy(), env.episode.res.copy()
+  for bad, why in (("11", "str"), (b"\x01\x01", "bytes"), (bytearray(b"\x01\x01"), "bytearray"),
+                   ({0: 1, 1: 1}, "dict"), (["1", "1"], "'1'"), ({0.25, -0.5}, "set"),
+                   ([True, False], "bool"), (np.array([True, False]), "bool"),
+                   (np.array(["1", "1"]), "str"), (np.array([b"1", b"1"]), "bytes")):
+    with pytest.raises(InputError, match="action") as err:
+      env.step(bad)
+    assert err.value.field == "action" and why in str(err.value), (bad, str(err.value))
+    assert "finite numbers" in str(err.value) and "\n" not in str(err.value)
+  assert env.episode.k == k and np.array_equal(env.episode.log, log)
+  assert np.array_equal(env.episode.res, res)
+  # Numbers of any real kind still are actions: NumPy scalars and ints, in a list or tuple.
+  twin = gymnasium.make(ENV).unwrapped
+  twin.reset(seed=0)
+  twin.step(np.array([-0.5, -0.8]))
+  assert np.array_equal(env.step((np.float32(0.25), -1))[0], twin.step(np.array([0.25, -1.0]))[0])
+
+
+@pytest.mark.parametrize("option, key, given, pair", [
+    ("sensor", "sensor.kind", "ideal", "imu"), ("sensor", "sensor.kind", "goniometer", "ideal"),
+    ("device", "stim.device", "ideal", "rehamove3"),
+    ("device", "stim.device", "rehastim2", "ideal")])
+def test_an_override_wins_over_its_option_as_on_the_command_line(option, key, given, pair):
+  """``make(sensor=X, overrides={"sensor.kind": Y})`` gives Y, as ``fesmj run --sensor X --set
+  sensor.kind=Y`` does (fesmj.cli.options.loop_overrides, the command line's own function)."""
+  import argparse
+
+  from fesmj.cli.options import loop_overrides
+  env = gymnasium.make(ENV, **{option: given}, overrides={key: pair}).unwrapped
+  config = env.task.config
+  got = (config.sensor.kind.value if option == "sensor"
+         else (config.stimulation.profile.name if config.stimulation.profile else "ideal"))
+  assert got == pair
+  args = argparse.Namespace(sensor=given if option == "sensor" else None,
+                            stimulator=given if option == "device" else None)
+  assert loop_overrides(args, {key: pair})[key] == env.options.run_overrides()[key] == pair
+
+
+def test_fatigue_override_wins_over_the_fatigue_option():
+  env = gymnasium.make(ENV, fatigue=True,
+                       overrides={"hamstrings.fatigue.model": "none"}).unwrapped
+  params = env.task.plant.params
+  assert params.quadriceps.fatigue.model.value == "riener"
+  assert params.hamstrings.fatigue.model.value == "none"
+
+
+# --- resets: the episode renewed in place equals a new one (issue 22) ----------------------
+
+def _arrays(episode):
+  out = {f"pipe.{f}": np.array(getattr(episode.pipe, f)) for f in episode._pipe_arrays()}
+  out.update((name, np.array(getattr(episode, name))) for name in (
+      "log", "control", "delivered", "records", "res", "obs", "bounds_array", "ref_at_bounds",
+      "floats", "ints"))
+  return out
+
+
+def test_a_reset_renews_the_episode_as_a_new_one():
+  """The fast path (the episode's arrays restored in place, MuJoCo's data reset to the cached
+  rest state) against the plain one (a new Episode, a new MjData and MujocoStepper's rest)."""
+  from fesmj.envs.episode import Episode
+  from fesmj.loop.records import KneeState
+  from fesmj.loop.steppers import MujocoStepper
+  options = dict(profile="clinical", overrides=SHORT)  # a noisy goniometer: the noise renewed
+  env = gymnasium.make(ENV, **options).unwrapped
+  env.reset(seed=3)
+  first = env.episode
+  for _ in range(20):  # past the end of the 15-pulse episode: it ends
+    if env.step(np.array([0.3, -0.2]))[2:4] != (False, False):
+      break
+  assert first.done
+  env.reset()
+  episode = env.episode
+  assert episode is first and episode.k == 0 and not episode.done  # renewed in place
+  fresh = Episode(env.task, env.task.plant, env.task.stim, {}, episode.noise_seed)
+  rest = env.task.rest_state(env.task.plant)[1]
+  fresh.start(rest)
+  fresh.observation(rest, float(env.task.ref[0]))  # as reset() starts an episode
+  got, expect = _arrays(episode), _arrays(fresh)
+  assert got.keys() == expect.keys()
+  for name in expect:
+    assert np.array_equal(got[name], expect[name]), name
+  assert np.std(got["pipe.noise"]) > 0  # the noise is there, drawn from the new seed
+  stepper = MujocoStepper(env.task.plant, KneeState())
+  size = mujoco.mj_stateSize(env.model, mujoco.mjtState.mjSTATE_INTEGRATION)
+  here, there = np.empty(size), np.empty(size)
+  mujoco.mj_getState(env.model, env.data, here, mujoco.mjtState.mjSTATE_INTEGRATION)
+  mujoco.mj_getState(env.model, stepper.d, there, mujoco.mjtState.mjSTATE_INTEGRATION)
+  assert np.array_equal(here, there)
+
+
+@pytest.mark.parametrize("options", [dict(profile="clinical"), dict(preset="physio")],
+                         ids=["clinical", "physio"])
+def test_renewed_episodes_run_as_rebuilt_ones_bit_for_bit(options):
+  rng = np.random.default_rng(8)
+  actions = rng.uniform(-1, 1, size=(60, 2))
+  fast = gymnasium.make(ENV, overrides=SHORT, **options).unwrapped
+  plain = gymnasium.make(ENV, overrides=SHORT, **options).unwrapped
+  runs = {}
+  for name, env in (("fast", fast), ("plain", plain)):
+    out = []
+    for episode in range(3):
+      if name == "plain":  # rebuild: a new Episode, MjData, callback blocks and packing
+        env.episode, env._plant = None, None
+      out.append(env.reset(seed=11 if episode == 0 else None)[0])
+      for a in actions:
+        obs, r, term, trunc, _ = env.step(a)
+        out.append(np.append(obs, r))
+        if term or trunc:
+          break
+    runs[name] = np.concatenate(out)
+  assert np.array_equal(runs["fast"], runs["plain"])
+  assert len(runs["fast"]) > 3 * 15 * 8  # three whole episodes were compared
+

@@ -11,8 +11,9 @@ Conventions at the boundary (angles in radians, knee flexion positive, 0 = full 
   I_top the largest current the stimulator delivers at the pulse width (the device's ceiling and
   the charge bound, :func:`fesmj.loop.delivery.deliver`); with ``pulse_width_action`` a third
   entry, PW = PW_lo + (a + 1)/2 (PW_hi - PW_lo) on the device's range. Entries outside [-1, 1]
-  are clipped and counted (``info["clipped_actions"]``); a NaN or infinite entry is an
-  :class:`~fesmj.errors.InputError`.
+  are clipped and counted (``info["clipped_actions"]``); a NaN or infinite entry, and anything
+  but real numbers (a string, bytes, a dict or set, booleans) is an
+  :class:`~fesmj.errors.InputError` naming the action.
 - observation (n_obs,) float64: the sensor's measured angle (rad) and velocity estimate (rad/s)
   (:mod:`fesmj.sensors`), the reference angle now and at the next ``preview`` control instants
   (rad); with ``observe_state`` also the fitness mu and the force over F0 of each muscle, and
@@ -23,19 +24,23 @@ Conventions at the boundary (angles in radians, knee flexion positive, 0 = full 
   the delivered charge over the most the stimulator can deliver in that time (both muscles at
   I_top and the largest pulse width), w ``charge_weight`` in [0, 1] [choice: a Gaussian of the
   error, as MyoSuite's pose reward, and a linear charge cost, fesmj's fatigue proxy].
-- terminated when the knee angle leaves the joint range at any physics step of the env step
-  (``info["left_range"]``: the first such step's time and angle) or the simulation diverges
-  (``info["diverged"]``: the time and the last finite state); truncated when the scenario's
-  reference ends.
+- terminated when the simulation diverges (``info["diverged"]``: the time and the last finite
+  state) or, with the opt-in ``safety_range_deg``, when the knee angle leaves that range at any
+  physics step of the env step (``info["left_range"]``: the first such step's time and angle);
+  truncated when the scenario's reference ends. Reaching the joint's stop does not terminate:
+  MuJoCo's joint limit holds the knee there, a normal state of a knee.
 
 May use: :mod:`fesmj.envs.kernel`, :mod:`fesmj.envs.task`, :mod:`fesmj.errors`,
-:mod:`fesmj.layouts`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.plant`, numpy.
+:mod:`fesmj.layouts`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.plant`,
+:mod:`fesmj.sensors`, numpy.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+from collections.abc import Mapping, Set as AbstractSet
 from typing import Any
 
 import numpy as np
@@ -54,7 +59,11 @@ from fesmj.layouts import (EF_CHARGE_BOUND, EF_CHARGE_WEIGHT,
                            RES_TOTAL_CHARGE, RES_TOTAL_LARGEST_ERROR, RES_TOTAL_SQUARED_ERROR,
                            RES_VELOCITY_ESTIMATED)
 
-__all__ = ["Episode"]
+__all__ = ["Episode", "RENEWED_ARRAYS"]
+
+#: The episode's own arrays that its steps write (the pipeline's are found by type), restored by
+#: :meth:`Episode.renew`.
+RENEWED_ARRAYS = ("log", "control", "delivered", "records", "res", "obs")
 
 
 class Episode:
@@ -87,6 +96,44 @@ class Episode:
     self.bounds_array = np.asarray(bounds, dtype=np.int64)
     self.floats, self.ints = self._kernel_parameters()
 
+  def _pipe_arrays(self) -> list[str]:
+    return [f.name for f in dataclasses.fields(self.pipe)
+            if isinstance(getattr(self.pipe, f.name), np.ndarray)]
+
+  def initial_arrays(self) -> dict[str, np.ndarray]:
+    """Copies of the arrays :meth:`renew` restores (call it before the first step): every
+    array the stages and kernels write, the pipeline's and :data:`RENEWED_ARRAYS`, but the
+    sensor noise (drawn again from the new seed). Every new episode of one plant has them."""
+    out = {name: getattr(self.pipe, name).copy() for name in self._pipe_arrays()
+           if name != "noise"}
+    out.update((name, getattr(self, name).copy()) for name in RENEWED_ARRAYS)
+    return out
+
+  def nbytes(self) -> int:
+    """The bytes of this episode's arrays (its pipeline's and its own)."""
+    own = [getattr(self, name) for name in RENEWED_ARRAYS + (
+        "bounds_array", "ref_at_bounds", "floats", "ints")]
+    return sum(a.nbytes for a in own) + sum(getattr(self.pipe, name).nbytes
+                                            for name in self._pipe_arrays())
+
+  def renew(self, noise_seed: int, initial: dict[str, np.ndarray]) -> None:
+    """Makes this episode a new one of the same plant and stimulator, with sensor-noise seed
+    ``noise_seed``, in place: every array the stages and kernels write back to ``initial``
+    (:meth:`initial_arrays` of a new episode of this plant), the noise drawn as
+    :func:`fesmj.loop.delivery.make_pipeline` draws it, the counters zero. No array is made or
+    moved, so the views the envs hold (the single env's packed buffers, the vector env's
+    stacked rows) stay valid: a reset costs a few copies
+    (:meth:`fesmj.envs.task.KneeTask.new_episode`)."""
+    from fesmj.sensors import sensor_noise
+    for name, values in initial.items():
+      owner = self if name in RENEWED_ARRAYS else self.pipe
+      getattr(owner, name)[...] = values
+    noise = self.pipe.noise
+    noise[...] = sensor_noise(self.task.config.sensor, noise.shape[0], noise_seed)
+    self.noise_seed = noise_seed
+    self.k = 0
+    self.done = False
+
   def _kernel_parameters(self) -> tuple[np.ndarray, np.ndarray]:
     """The episode's ENV_FLOATS and ENV_INTS (:mod:`fesmj.layouts`) for the kernels."""
     t, params = self.task, self.plant.params
@@ -94,7 +141,11 @@ class Episode:
     floats[EF_ERROR_SCALE] = t.options.error_scale_deg
     floats[EF_CHARGE_WEIGHT] = t.options.charge_weight
     floats[EF_TOP_CHARGE] = t.top_charge
-    floats[EF_RANGE_LOW], floats[EF_RANGE_HIGH] = t.range_rad
+    # The opt-in safety range (rad); none: every angle stays within (-inf, inf).
+    safety = t.options.safety_range_deg
+    floats[EF_RANGE_LOW], floats[EF_RANGE_HIGH] = ((math.radians(safety[0]),
+                                                    math.radians(safety[1]))
+                                                   if safety is not None else (-math.inf, math.inf))
     floats[EF_MAX_FORCE_Q] = params.quadriceps.max_force_n
     floats[EF_MAX_FORCE_H] = params.hamstrings.max_force_n
     floats[EF_PW_LOW], floats[EF_PW_HIGH] = t.pw_range
@@ -163,18 +214,19 @@ class Episode:
 
   def action_values(self, action) -> np.ndarray:
     """An action as a float64 array of ``n_action`` finite numbers, or an InputError naming it
-    (a NaN, an infinity, a complex, masked or missing entry, a wrong length or shape)."""
+    (a NaN, an infinity, a complex, masked or missing entry, a wrong length or shape; a string,
+    bytes, a dict or set, whose items would be taken for numbers, or a boolean entry)."""
     t = self.task
-    try:
-      values = action.tolist() if isinstance(action, np.ndarray) else [float(v) for v in action]
-      ok = len(values) == t.n_action and all(math.isfinite(v) for v in values)
-    except (TypeError, ValueError):
-      ok = False
-    if not ok:  # an array named by its values, on one line
+    values, why = _real_numbers(action)
+    if values is not None and len(values) != t.n_action:
+      values, why = None, f"{len(values)} entries are not one action"
+    elif values is not None and not all(math.isfinite(v) for v in values):
+      values, why = None, "a NaN or infinite action is not a stimulation"
+    if values is None:  # an array named by its values, on one line
       shown = action.tolist() if isinstance(action, np.ndarray) else action
       raise InputError("action", shown, f"{t.n_action} finite numbers in [-1, 1] (quadriceps, "
                        "hamstrings" + (", pulse width)" if t.n_action == 3 else ")")
-                       + "; a NaN or infinite action is not a stimulation")
+                       + f"; {why}")
     return np.array(values, dtype=np.float64)
 
   def command(self, action) -> tuple[float, float, float]:
@@ -247,7 +299,7 @@ class Episode:
       info["diverged"] = dict(time_s=(n0 + n_ok + 1) * t.h,  # and the last finite state
                               state=self.state_of(records[max(n_ok - 1, 0)]))
     elif terminated:  # the first physics step of the env step outside the range
-      lo, hi = t.range_rad
+      lo, hi = self.floats[EF_RANGE_LOW], self.floats[EF_RANGE_HIGH]  # the safety range
       angles = records[:n_ok, t.c_theta]
       first = int(np.flatnonzero((angles < lo) | (angles > hi))[0])
       info["left_range"] = dict(time_s=float(records[first, 0]),
@@ -319,3 +371,27 @@ class Episode:
       current = getattr(self.pipe, name)
       if isinstance(current, np.ndarray):
         current[...] = value
+
+
+def _real_numbers(action) -> tuple[list[float] | None, str]:
+  """(the entries of ``action`` as floats, "") if it is a sequence or iterable of real numbers
+  (NumPy's included), else (None, why not). A string, bytes, a dict (its keys) or a set (no
+  order) iterate as numbers without being a stimulation, and a boolean is not a current."""
+  if isinstance(action, (str, bytes, bytearray, memoryview, Mapping, AbstractSet)):
+    return None, f"a {type(action).__name__} is not a stimulation"
+  if isinstance(action, np.ndarray):
+    if action.dtype.kind not in "fiuO" or np.ma.isMaskedArray(action):
+      kind = "masked" if np.ma.isMaskedArray(action) else action.dtype.name
+      return None, f"an array of {kind} entries is not a stimulation"
+    if action.ndim != 1:
+      return None, f"an array of shape {action.shape} is not one action"
+    items = action.tolist()
+  else:
+    try:
+      items = list(action)
+    except TypeError:
+      return None, f"a {type(action).__name__} is not a stimulation"
+  for item in items:
+    if not isinstance(item, numbers.Real) or isinstance(item, (bool, np.bool_)):
+      return None, f"an entry {item!r} ({type(item).__name__}) is not a real number"
+  return [float(v) for v in items], ""

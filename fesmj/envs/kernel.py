@@ -212,7 +212,7 @@ def _conclude(k, n0, nstep, h, records, ref_at_bounds, floats, ints, obs_low, ob
   """Part 4 (module docstring) for env step k, physics steps n0 .. n0 + nstep - 1 of h s each,
   whose parts 1 to 3 wrote ``res`` and ``records`` (and the action's mapping
   res[RES_ACTION_CLIPPED]): the status (ENV_DIVERGED if a step did not end in a good state,
-  ENV_LEFT_RANGE if the angle left the joint range, else ENV_RUNNING), the reward
+  ENV_LEFT_RANGE if the angle left the safety range of floats, else ENV_RUNNING), the reward
   exp(-(e / sigma)^2) (1 - w min(c, 1)) (e the RMS error in deg over the good steps, c the
   charge over nstep times the top charge), the time and error after the step, the episode's
   totals, and the observation after the step."""

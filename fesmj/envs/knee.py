@@ -101,25 +101,32 @@ class KneeFESEnv(gymnasium.Env):
     self._time = self._time_view(self.data)
 
   def _rest(self) -> np.ndarray:
-    from fesmj.loop.steppers import MujocoStepper
-    from fesmj.loop.records import KneeState
-    stepper = MujocoStepper(self._plant, KneeState())  # fesmj's initial state, as fesmj run
-    mujoco.mj_copyData(self.data, self.model, stepper.d)
-    return initial_record(self._plant, self.task, self.data)
+    """Puts this env's ``MjData`` at rest (fesmj's initial state, as ``fesmj run`` starts:
+    :meth:`KneeTask.rest_state`, made once per plant): MuJoCo's reset (its warning counters
+    too) and the rest state set; returns the state's record."""
+    integration, record = self.task.rest_state(self._plant)
+    mujoco.mj_resetData(self.model, self.data)
+    mujoco.mj_setState(self.model, self.data, integration, mujoco.mjtState.mjSTATE_INTEGRATION)
+    return record
 
   def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-    """Starts an episode (module docstring); ``options`` is not used (an error if given)."""
+    """Starts an episode (module docstring); ``options`` is not used (an error if given).
+    Without domain randomisation the episode before is renewed in place (its arrays, this
+    env's ``MjData`` and the kernel's arguments kept: :meth:`Episode.renew`), so a reset costs
+    less than an env step; with it, each reset builds the drawn plant."""
     super().reset(seed=seed)
     if options:
       from fesmj.errors import InputError
       raise InputError("reset options", options, "none: set options at gymnasium.make")
-    self.episode = self.task.new_episode(self.np_random)
-    self._bind(self.episode.plant)
+    previous = self.episode
+    self.episode = episode = self.task.new_episode(self.np_random, previous)
+    self._bind(episode.plant)
     state = self._rest()
-    self.episode.start(state)
-    self._kernel_arguments()
-    obs = self.episode.observation(state, float(self.task.ref[0]))
-    return obs, dict(time_s=0.0, randomized=dict(self.episode.values))
+    episode.start(state)
+    if episode is not previous:  # a new episode's arrays: packed for the kernel
+      self._kernel_arguments()
+    obs = episode.observation(state, float(self.task.ref[0]))
+    return obs, dict(time_s=0.0, randomized=dict(episode.values))
 
   def _kernel_arguments(self) -> None:
     """The arrays the kernel takes after (action, k), once per episode (the same objects each

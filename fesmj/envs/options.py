@@ -20,7 +20,7 @@ from fesmj.errors import InputError
 DEFAULT_SCENARIO = "steps"
 
 __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECORD_SPEC",
-           "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S"]
+           "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S", "MAX_PREVIEW"]
 
 #: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env's physics
 #: costs about what MyoSuite's env step does (docs/envs.md gives both speeds and the tracking
@@ -37,6 +37,11 @@ CONTROL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL | mujoco.mjtState.mjSTATE_USERDA
 #: Bound of the velocity entries of the observation (rad/s) [choice]: 30 rad/s, above the
 #: knee's fastest swing in gait (about 7 rad/s, Winter) and the MJCF's range over a pulse.
 VELOCITY_BOUND_RAD_S = 30.0
+#: Most future reference samples an observation previews [choice]: 1,000 control instants, 20 s
+#: ahead at the default 20 ms period (longer than the 12 s steps scenario; past the reference's
+#: end the preview repeats its last value), so that ``preview`` cannot size an array from a
+#: mistyped number.
+MAX_PREVIEW = 1000
 
 
 def _number(options, field: str, integer: bool = False, zero: bool = False,
@@ -59,6 +64,19 @@ def _number(options, field: str, integer: bool = False, zero: bool = False,
   object.__setattr__(options, field, int(number) if integer else number)
 
 
+def _angle_range(value) -> tuple[float, float]:
+  """``safety_range_deg`` as (low, high) Python floats, or the InputError naming it."""
+  ok = isinstance(value, (tuple, list)) and len(value) == 2 and all(
+      isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in value)
+  if ok:
+    low, high = float(value[0]), float(value[1])
+    ok = math.isfinite(low) and math.isfinite(high) and low < high
+  if not ok:
+    raise InputError("safety_range_deg", value, "None (no angle terminates) or (low, high): two "
+                     "finite angles in deg, low < high")
+  return low, high
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvOptions:
   """The options of ``gymnasium.make("fesmj/KneeFES-v0", **options)``.
@@ -77,12 +95,21 @@ class EnvOptions:
     timestep_s, integrator: the physics step (s) and MuJoCo integrator (None: the MJCF's RK4).
     control_period_s: one env step (s); None: one pulse with a device, else
       :data:`DEFAULT_CONTROL_PERIOD_S`. A whole number of physics steps.
-    preview: how many future reference samples (at the next control instants) are observed.
+    preview: how many future reference samples (at the next control instants) are observed,
+      0 to :data:`MAX_PREVIEW`.
     pulse_width_action: a third action entry sets the pulse width (a device's range; the
       ideal stimulator's is 0 to its ``stim.pulse_width_us``).
     observe_state: also observe fatigue, forces and the true knee state (hidden by default).
     error_scale_deg, charge_weight: the reward's sigma (deg) and w (module docstring).
-    overrides: more ``--set KEY=VALUE`` pairs (a plant field, ``stim.*``, ``sensor.*``).
+    safety_range_deg: an opt-in safety range (low, high) of the knee angle (deg): leaving it at
+      any physics step terminates the episode (``info["left_range"]``). None (the default): no
+      angle terminates; at the end of its joint range the knee rests on the joint's stop, which
+      MuJoCo's joint limit holds, a normal state of a knee. Divergence always terminates.
+    overrides: more ``--set KEY=VALUE`` pairs (a plant field, ``stim.*``, ``sensor.*``). As on
+      the command line (``fesmj run --sensor imu --set sensor.kind=goniometer``), a pair wins
+      over the option that stands for the same key: ``device`` (``stim.device``), ``sensor``
+      (``sensor.kind``), ``fatigue`` (``quadriceps.fatigue.model``,
+      ``hamstrings.fatigue.model``).
   """
 
   scenario: str | None = None
@@ -101,6 +128,7 @@ class EnvOptions:
   observe_state: bool = False
   error_scale_deg: float = 10.0
   charge_weight: float = 0.1
+  safety_range_deg: tuple[float, float] | None = None
   overrides: tuple[tuple[str, str], ...] = ()
 
   def __post_init__(self):
@@ -115,9 +143,11 @@ class EnvOptions:
     _number(self, "timestep_s")
     if self.control_period_s is not None:
       _number(self, "control_period_s")
-    _number(self, "preview", integer=True, zero=True)
+    _number(self, "preview", integer=True, zero=True, at_most=MAX_PREVIEW)
     _number(self, "error_scale_deg")
     _number(self, "charge_weight", zero=True, at_most=1.0)  # keeps the reward within [0, 1]
+    if self.safety_range_deg is not None:
+      object.__setattr__(self, "safety_range_deg", _angle_range(self.safety_range_deg))
     if self.scenario is None and self.reference_csv is None:
       object.__setattr__(self, "scenario", DEFAULT_SCENARIO)
     pairs = self.overrides
@@ -142,13 +172,16 @@ class EnvOptions:
     return cls(**kwargs)
 
   def run_overrides(self) -> dict[str, str]:
-    """The dotted ``--set`` pairs these options stand for."""
-    out = dict(self.overrides)
+    """The dotted ``--set`` pairs these options stand for: ``device``, ``sensor`` and
+    ``fatigue`` as their keys in front, then ``overrides``, so that an explicit pair of the same
+    key wins, as ``fesmj run``'s ``--set`` wins over ``--stimulator`` and ``--sensor``
+    (:func:`fesmj.cli.options.loop_overrides`)."""
+    front = {}
     if self.device is not None:
-      out["stim.device"] = str(self.device)
+      front["stim.device"] = str(self.device)
     if self.sensor is not None:
-      out["sensor.kind"] = str(self.sensor)
+      front["sensor.kind"] = str(self.sensor)
     if self.fatigue is not None:
       for muscle in ("quadriceps", "hamstrings"):
-        out[f"{muscle}.fatigue.model"] = "riener" if self.fatigue else "none"
-    return out
+        front[f"{muscle}.fatigue.model"] = "riener" if self.fatigue else "none"
+    return {**front, **dict(self.overrides)}

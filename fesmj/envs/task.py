@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from fesmj.envs.options import (CONTROL_SPEC, DEFAULT_CONTROL_PERIOD_S, RECORD_SPEC,
-                                VELOCITY_BOUND_RAD_S, EnvOptions)
+from fesmj.envs.options import (CONTROL_SPEC, DEFAULT_CONTROL_PERIOD_S, DEFAULT_TIMESTEP_S,
+                                RECORD_SPEC, VELOCITY_BOUND_RAD_S, EnvOptions)
 from fesmj.errors import InputError
 
 if TYPE_CHECKING:
@@ -30,7 +30,7 @@ class KneeTask:
 
   def __init__(self, options: EnvOptions):
     from fesmj.config import RunConfig, SolverOptions
-    from fesmj.loop.records import period_to_steps, steps_for
+    from fesmj.loop.records import MAX_PHYSICS_STEPS, period_to_steps, steps_for
     from fesmj.scenarios.tracking import get_scenario
     self.options = options
     self.config = RunConfig.parse(
@@ -45,7 +45,14 @@ class KneeTask:
     self.scenario = get_scenario(self.config.scenario.name, dict(self.config.scenario.overrides),
                                  reference_csv=self.config.scenario.reference_csv,
                                  angle_range_deg=(math.degrees(lo), math.degrees(hi)))
-    self.n_total = steps_for(self.scenario.duration_s, self.h, "scenario duration_s")
+    # Every per-step array is sized from n_total: bounded (MAX_PHYSICS_STEPS) before any is made,
+    # naming timestep_s when the duration fits at the default step (the step set the count).
+    blame = None
+    if self.h < DEFAULT_TIMESTEP_S and self.scenario.duration_s / DEFAULT_TIMESTEP_S < (
+        MAX_PHYSICS_STEPS):
+      blame = ("timestep_s", self.h)
+    self.n_total = steps_for(self.scenario.duration_s, self.h, "scenario.duration_s",
+                             blame=blame)
     device = self.stim.profile is not None
     if options.control_period_s is None:
       self.control_period_steps = None
@@ -81,19 +88,62 @@ class KneeTask:
     self.c_act = 1 + m.nq + m.nv
     self._pulse_width_range()
     self.obs_low, self.obs_high = self.observation_bounds()
+    self._rest = None  # the task's own plant's rest state (rest_state), made once
+    self._initial = None  # a new episode's arrays on the task's own plant (Episode.renew)
 
-  def new_episode(self, rng: np.random.Generator) -> "Episode":
+  def new_episode(self, rng: np.random.Generator, previous: "Episode | None" = None
+                  ) -> "Episode":
     """A fresh episode, its plant (:meth:`randomized`) and sensor-noise seed drawn from
-    ``rng`` (the env's seeded generator), in that order."""
+    ``rng`` (the env's seeded generator), in that order. ``previous`` (an episode of this task)
+    is renewed in place (:meth:`Episode.renew`) when the drawn plant is its own (no
+    ``randomize``): the same episode as a new one, without building its arrays again."""
     from fesmj.envs.episode import Episode
     plant, stim, values = self.randomized(rng)
-    return Episode(self, plant, stim, values, int(rng.integers(0, 2**63 - 1)))
+    noise_seed = int(rng.integers(0, 2**63 - 1))
+    if (previous is not None and previous.task is self and previous.plant is plant
+        and not values and self._initial is not None):
+      previous.renew(noise_seed, self._initial)
+      return previous
+    return self._remember(Episode(self, plant, stim, values, noise_seed))
+
+  def _remember(self, episode: "Episode") -> "Episode":
+    """``episode`` (new, no step taken), whose arrays are kept as :meth:`new_episode` renews
+    episodes when it is the first on the task's own plant."""
+    if self._initial is None and episode.plant is self.plant and not episode.values:
+      self._initial = episode.initial_arrays()
+    return episode
+
+  def episode_bytes(self) -> int:
+    """The bytes of one episode's arrays (:meth:`Episode.nbytes`; its shapes are fixed by the
+    options, not by a drawn plant), measured on a new episode of the task's own plant."""
+    from fesmj.envs.episode import Episode
+    return Episode(self, self.plant, self.stim, {}, 0).nbytes()
+
+  def rest_state(self, plant) -> tuple[np.ndarray, np.ndarray]:
+    """(MuJoCo's ``mjSTATE_INTEGRATION`` vector, the record of :data:`RECORD_SPEC`) of
+    ``plant`` at rest: fesmj's initial state (``KneeState()`` on the ``rest`` keyframe), as
+    ``fesmj run`` starts. Made once for the task's own plant (read only: copy to change)."""
+    if plant is self.plant and self._rest is not None:
+      return self._rest
+    from fesmj.loop.records import KneeState
+    from fesmj.loop.steppers import MujocoStepper
+    stepper = MujocoStepper(plant, KneeState())
+    m = plant.model
+    integration = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
+    mujoco.mj_getState(m, stepper.d, integration, mujoco.mjtState.mjSTATE_INTEGRATION)
+    record = np.empty(self.nrec)
+    mujoco.mj_getState(m, stepper.d, record, RECORD_SPEC)
+    for array in (integration, record):
+      array.flags.writeable = False
+    if plant is self.plant:
+      self._rest = integration, record
+    return integration, record
 
   def episode_of(self, values: dict[str, float], noise_seed: int) -> "Episode":
     """The episode of drawn ``values`` (a snapshot's), without drawing."""
     from fesmj.envs.episode import Episode
     if not values:
-      return Episode(self, self.plant, self.stim, {}, noise_seed)
+      return self._remember(Episode(self, self.plant, self.stim, {}, noise_seed))
     plant, stim = self._perturbed(values)
     return Episode(self, plant, stim, dict(values), noise_seed)
 

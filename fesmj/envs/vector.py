@@ -43,6 +43,16 @@ from fesmj.errors import InputError
 
 __all__ = ["KneeFESVectorEnv"]
 
+#: Most sub-envs of one vector env [choice]: 4,096, far more than MuJoCo's thread pool steps
+#: usefully on one machine (per env step the batch loops over them), so that ``num_envs`` cannot
+#: size the batch and the stacked arrays from a mistyped number.
+MAX_NUM_ENVS = 4096
+#: Most bytes the sub-envs' episode arrays may take together [choice]: 4 GiB, the budget of one
+#: ``fesmj run`` (fesmj.loop.records.MAX_PHYSICS_STEPS); checked before any is made.
+MAX_VECTOR_BYTES = 4 * 2**30
+#: Most threads of MuJoCo's pool [choice]: 256, more than the CPUs of any one machine the env
+#: runs on (0: every CPU); a thread count is a size of the pool, bounded before it is made.
+MAX_THREADS = 256
 #: The arrays of a sub-env's episode stacked across sub-envs (:meth:`KneeFESVectorEnv._stack`).
 PIPE_ARRAYS = ("di", "df", "stim", "cmd_buf", "pulse_buf", "cnt", "si", "sf", "angle_buf",
                "sst", "noise")
@@ -58,10 +68,11 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
   def __init__(self, num_envs: int = 1, *, nthread: int = 1, render_mode: str | None = None,
                max_episode_steps: int | None = None, **options: Any):
     from mujoco.batch import Batch
-    for name, value, low in (("num_envs", num_envs, 1), ("nthread", nthread, 0)):
+    for name, value, low, high in (("num_envs", num_envs, 1, MAX_NUM_ENVS),
+                                   ("nthread", nthread, 0, MAX_THREADS)):
       if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-              and value >= low):
-        raise InputError(name, value, f"a whole number >= {low}")
+              and low <= value <= high):
+        raise InputError(name, value, f"a whole number >= {low} and <= {high:,}")
     if max_episode_steps is not None:
       raise InputError("max_episode_steps", max_episode_steps,
                        "None: the scenario's duration is the time limit (scenario.duration_s)")
@@ -70,6 +81,7 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     self.options = EnvOptions.from_kwargs(options)
     self.task = task = KneeTask(self.options)
     self.num_envs = int(num_envs)
+    self._check_memory()
     self.render_mode = render_mode
     self.metadata = dict(self.metadata, render_fps=1.0 / task.control_period_s)
     self.single_action_space = gymnasium.spaces.Box(-1.0, 1.0, (task.n_action,),
@@ -88,19 +100,30 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     self._views: dict[int, Any] = {}
     self._stacked: dict[str, np.ndarray] | None = None
 
+  def _check_memory(self) -> None:
+    """Refuses, before the batch and the stacked arrays are made, a ``num_envs`` whose sub-envs'
+    episode arrays (one episode's, measured on the task's own plant) would pass
+    :data:`MAX_VECTOR_BYTES`."""
+    one = self.task.episode_bytes()
+    if self.num_envs * one > MAX_VECTOR_BYTES:
+      raise InputError("num_envs", self.num_envs,
+                       f"at most {MAX_VECTOR_BYTES // one:,} sub-envs of these options (each "
+                       f"episode holds {one / 2**20:.3g} MiB of arrays, {self.task.n_total:,} "
+                       f"physics steps; all of them at most {MAX_VECTOR_BYTES / 2**30:g} GiB): "
+                       "fewer sub-envs, a shorter scenario or a longer timestep_s")
+
   # --- resets -------------------------------------------------------------------------------
   def _reset_one(self, i: int) -> tuple[np.ndarray, dict[str, Any]]:
-    from fesmj.loop.records import KneeState
-    from fesmj.loop.steppers import MujocoStepper
-    episode = self.task.new_episode(self._rngs[i])
-    self.episodes[i] = episode
-    self._stack(i, episode)
-    stepper = MujocoStepper(episode.plant, KneeState())  # fesmj's initial state
-    m = episode.plant.model
-    full = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
-    mujoco.mj_getState(m, stepper.d, full, mujoco.mjtState.mjSTATE_INTEGRATION)
+    """Resets sub-env i as the single env resets (:meth:`fesmj.envs.knee.KneeFESEnv.reset`):
+    its episode renewed in place (its stacked rows kept) without domain randomisation, else a
+    new one stacked; MuJoCo's state the rest state."""
+    previous = self.episodes[i]
+    episode = self.task.new_episode(self._rngs[i], previous)
+    if episode is not previous:
+      self.episodes[i] = episode
+      self._stack(i, episode)
+    full, state = self.task.rest_state(episode.plant)  # fesmj's initial state
     self.batch.state[i, :] = full
-    state = initial_record(episode.plant, self.task, stepper.d)
     episode.start(state)
     return (episode.observation(state, float(self.task.ref[0])),
             dict(time_s=0.0, randomized=dict(episode.values)))
@@ -155,7 +178,8 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     if any(e is None for e in self.episodes):
       raise RuntimeError("call reset() before step()")
     raw = np.asarray(actions)
-    if raw.dtype.kind not in "fiub" or isinstance(actions, np.ma.MaskedArray):
+    # Booleans, strings, bytes and dicts are not currents (as the single env's action_values).
+    if raw.dtype.kind not in "fiu" or isinstance(actions, np.ma.MaskedArray):
       raise InputError("actions", raw.tolist(), "real numbers, one action per sub-env (not "
                        f"{raw.dtype.name}{', masked' if np.ma.isMaskedArray(actions) else ''})")
     actions = raw.astype(np.float64)
