@@ -68,11 +68,12 @@ class Ending:
 @contextlib.contextmanager
 def ended_cleanly(out) -> Iterator[Ending]:
   """Handles SIGINT and SIGTERM for the block (module docstring) when ``out`` is a folder; with
-  ``out`` None (nothing written) the signals keep their handlers. An :class:`Interrupted` that
+  ``out`` None (nothing written), or outside the main thread, the signals keep their handlers. An :class:`Interrupted` that
   leaves the block is printed as one line and ends there (:attr:`Ending.status` says which)."""
+  import threading
   ending = Ending(out)
-  if out is None:
-    yield ending
+  if out is None or threading.current_thread() is not threading.main_thread():
+    yield ending  # (only the main thread may set a signal handler)
     return
   previous = {signum: signal.signal(signum, ending._handle) for signum in _SIGNALS}
   try:
