@@ -332,7 +332,9 @@ def test_slow_coverage_is_95_percent_and_the_width_is_the_spread_across_seeds(tm
   # (coverage 99 %, SD 0.5 %) in over 90 % of them; the seeds are fixed, so the verdict is too.
   # The half-width / 1.96 must match the SD of the estimates across seeds: the sample SD of 200
   # has a relative SD of 1/sqrt(2 * 199) = 5 %, so the band is +-15 % (3 SD); a 99 % width is
-  # 31 % too wide.
+  # 31 % too wide. Measured on these seeds: coverage 97.25 %, width / spread 1.09 (F0) and 1.11
+  # (U_c); on seeds 200-399, 94.5 %, 0.96 and 1.02 (chance, then). With the quantile of a 99 %
+  # interval these seeds give a coverage of 100 % and ratios of 1.44 and 1.46: both fail.
   from fesmj.config import RunConfig
   from fesmj.identify.protocols import make_recording
   from fesmj.identify.recording import recording_bytes
