@@ -145,10 +145,13 @@ def _baselines_meeting_bar(data):
   return f"{100 * min(s['fraction_meeting_bar'] for s in rows):.0f} %"
 
 
+#: The rows of fesmj.envs.bench, with the resets timed but in the "without resets" rows.
 ENV_ROWS = (("single", "`fesmj/KneeFES-v0`, defaults"),
+            ("single_no_reset", "`fesmj/KneeFES-v0`, defaults, without resets"),
             ("vector_1_thread", "vector env, 8 knees, 1 thread"),
             ("vector_2_threads", "vector env, 8 knees, 2 threads"),
-            ("myosuite", "MyoSuite `myoElbowPose1D6MRandom-v0` (the anchor)"))
+            ("myosuite", "MyoSuite `myoElbowPose1D6MRandom-v0` (the anchor)"),
+            ("myosuite_no_reset", "MyoSuite's anchor, without resets"))
 
 
 @renderer("scripts/env_docs.py", "speed_table")
@@ -183,7 +186,8 @@ def _env_speed_verdict(data):
   if "myosuite" in rows:
     ours, theirs = single["env_steps_per_s"], rows["myosuite"]["env_steps_per_s"]
     best, their_best = single["env_steps_per_s_best"], rows["myosuite"]["env_steps_per_s_best"]
-    parts.append(f"the single env took {ours:,.0f} env steps per second against MyoSuite's "
+    how = "under random actions with resets, " if single.get("resets_timed") else ""
+    parts.append(f"{how}the single env took {ours:,.0f} env steps per second against MyoSuite's "
                  f"{theirs:,.0f} (medians of the same rounds: "
                  + ("at least as many" if ours >= theirs else "fewer")
                  + f"; their best rounds {best:,.0f} and {their_best:,.0f}: "
