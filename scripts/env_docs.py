@@ -3,6 +3,8 @@ costs in accuracy, and the environment it was measured in.
 
     python scripts/env_docs.py [--rounds R] [--reference-python PY] [--data FILE]
 
+Then ``python scripts/docs_pages.py --write`` puts its numbers on docs/envs.md.
+
 Run it in an environment made by ``pip install '.[rl]' myosuite`` (docs/envs.md says how): it
 records the versions pip resolved there and ``pip check``'s verdict, then
 
@@ -11,8 +13,9 @@ records the versions pip resolved there and ``pip check``'s verdict, then
    reference in the env at both steps (each run's RMS tracking error), and an open-loop
    multisine stimulation is replayed at both (the largest difference of the knee angle at the
    control instants);
-2. ``fesmj.envs.bench.run_env_bench`` (``fesmj bench``'s env rows, with MyoSuite's
-   ``myoElbowPose1D6MRandom-v0`` timed in the same rounds when it is installed);
+2. ``fesmj.envs.bench.run_env_bench`` (``fesmj bench``'s env rows: uniform random actions,
+   resets included, and the rows without resets; MyoSuite's ``myoElbowPose1D6MRandom-v0``
+   timed in the same rounds when it is installed);
 3. with ``--reference-python PY`` (another environment's interpreter, e.g. the README's
    ``.venv`` on MuJoCo 4.0), ``fesmj run steps --duration-s 2 --json`` in both, and whether
    their metrics are equal.
@@ -80,7 +83,8 @@ def tracked(options: dict, timestep_s: float, signal) -> dict:
 def accuracy() -> dict:
   """Per options: the closed loop's RMS error at both steps (:func:`policy`), and the open-loop
   replay's largest angle difference between the steps over the time both ran
-  (:func:`multisine`; on the paper knee it reaches the end of the joint range and stops)."""
+  (:func:`multisine`; on the paper knee it reaches the end of the joint range and rests on the
+  joint's stop, which no longer ends the episode: only a divergence would end it early)."""
   from fesmj.envs.options import DEFAULT_TIMESTEP_S
   out = {}
   for name, options in (("default", {}), ("clinical", {"profile": "clinical"})):
