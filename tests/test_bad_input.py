@@ -215,6 +215,10 @@ def test_a_rerun_removes_every_file_of_the_earlier_result(capsys, tmp_path):
   out = tmp_path / "out"
   assert main(["compare", "ramp", "--duration-s", "0.2", "--no-adaptive", "--out", str(out)]) == 0
   assert _files(out) == ["comparison.csv", "comparison.png", "config.json", "metrics.json"]
+  assert main(["compare", "ramp", "--duration-s", "0.1", "--no-adaptive", "--no-plots",
+               "--out", str(out)]) == 0
+  assert _files(out) == ["comparison.csv", "config.json", "metrics.json"]  # no stale figure
+  out = tmp_path / "run"  # (a run into the compare folder is refused: tests/test_bounded_and_kept)
   assert main(QUICK_RUN + ["--out", str(out)]) == 0
   assert _files(out) == ["config.json", "metrics.json", "run.png", "timeseries.csv"]
   (out / "video.mp4").write_bytes(b"stale video of the earlier run")

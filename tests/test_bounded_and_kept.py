@@ -164,9 +164,23 @@ def test_identify_and_validate_refuse_a_run_folder_untouched(capsys, run_dir, tm
     out.symlink_to(run_dir, target_is_directory=True)
   line = _one_error_line(capsys, command + ["--out", str(out)])
   assert f"--out='{out}' is not allowed" in line, line
-  assert "it holds a fesmj run or compare result: config.json, metrics.json, timeseries.csv" \
+  assert "it holds a fesmj run result: config.json, metrics.json, timeseries.csv" \
       in line, line
   assert _folder_bytes(run_dir) == before
+
+
+def test_a_run_and_a_compare_never_replace_each_others_result(capsys, run_dir, tmp_path):
+  compared = tmp_path / "compared"
+  assert main(["compare", "ramp", "--duration-s", "0.15", "--no-adaptive", "--no-plots",
+               "--out", str(compared)]) == 0
+  capsys.readouterr()
+  run_files, compare_files = _folder_bytes(run_dir), _folder_bytes(compared)
+  line = _one_error_line(capsys, QUICK_RUN + ["--out", str(compared)])
+  assert "it holds a fesmj compare result: comparison.csv, config.json" in line, line
+  line = _one_error_line(capsys, ["compare", "ramp", "--duration-s", "0.15", "--no-adaptive",
+                                  "--out", str(run_dir)])
+  assert "it holds a fesmj run result: config.json, timeseries.csv" in line, line
+  assert _folder_bytes(run_dir) == run_files and _folder_bytes(compared) == compare_files
 
 
 def test_a_run_refuses_an_identify_folder_and_the_folder_of_its_own_config(capsys, run_dir,
@@ -198,7 +212,7 @@ def test_render_refuses_another_results_folder_and_the_runs_own_files(capsys, ru
   before, other_before = _folder_bytes(run_dir), _folder_bytes(other)
   line = _one_error_line(capsys, ["render", str(run_dir), "--out", str(other / "video.mp4")])
   assert line.startswith(f"fesmj: error: --out='{other / 'video.mp4'}' is not allowed: a file "
-                         f"outside {other}, which holds a fesmj run or compare result"), line
+                         f"outside {other}, which holds a fesmj run result"), line
   line = _one_error_line(capsys, ["render", str(run_dir), "--still", "0.1",
                                   "--out", str(run_dir / "timeseries.csv")])
   assert "a file other than the rendered run's own timeseries.csv" in line, line
@@ -226,7 +240,7 @@ def test_record_overwrites_no_file_it_did_not_write(capsys, run_dir, tmp_path, m
   _no_replay(monkeypatch)
   before = _folder_bytes(run_dir)
   line = _one_error_line(capsys, ["record", "emd", str(run_dir / "timeseries.csv")])
-  assert "which holds a fesmj run or compare result" in line, line
+  assert "which holds a fesmj run result" in line, line
   line = _one_error_line(capsys, ["record", "emd", str(run_dir / "new.csv")])
   assert "fesmj record writes nothing into another command's result" in line, line
   assert _folder_bytes(run_dir) == before

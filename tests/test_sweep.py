@@ -448,7 +448,7 @@ def test_a_sweep_and_a_run_never_share_a_folder(tmp_path, capsys):
                  "--out", str(run_dir)])
   err = capsys.readouterr().err.strip().splitlines()
   assert status == 2 and len(err) == 1, err
-  assert "it holds a fesmj run or compare result: config.json, metrics.json, timeseries.csv" \
+  assert "it holds a fesmj run result: config.json, metrics.json, timeseries.csv" \
       in err[0] and _folder_bytes(run_dir) == run_files
   sweep_dir = tmp_path / "sweep"
   run_sweep(SweepConfig(**{**SHORT, "n": 2}), sweep_dir, run=sweep_runs.quick_row)

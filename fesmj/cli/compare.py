@@ -44,7 +44,8 @@ def run(args) -> int:
   from fesmj.config import parse_override_args
 
   overrides = loop_overrides(args, parse_override_args(args.overrides))
-  with claimed(args.out):  # checked and locked before simulating, until the folder is written
+  # Checked and locked before simulating, until the folder is written.
+  with claimed(args.out, kind="compare", inputs=[("--preset", args.preset)]):
     result = compare(args.scenario, preset=args.preset, overrides=overrides,
                      duration_s=args.duration_s, timestep_s=args.timestep_s,
                      integrator=args.integrator, adaptive=not args.no_adaptive,

@@ -66,8 +66,8 @@ def _decimal(name: str, text: str) -> float:
 
 def claimed(out, *, kind: str = "run", inputs=()):
   """The ``--out`` folder claimed for the command (:mod:`fesmj.outputs.folder`), or nothing:
-  ``kind`` the result it holds (run, validate, identify), ``inputs`` the (option, path) files
-  the command reads, which the folder may not hold."""
+  ``kind`` the result it holds (run, compare, validate, identify), ``inputs`` the (option,
+  path) files the command reads, which the folder may not hold."""
   import contextlib
   if out is None:
     return contextlib.nullcontext()

@@ -1,16 +1,17 @@
 """The ``--out`` folder of ``fesmj run``, ``optimal``, ``compare``, ``validate``, ``identify``
 and ``sweep``: one result, never two mixed, nothing written before destroyed.
 
-A folder given to ``--out`` holds one result, of one kind (:mod:`fesmj.outputs.kinds`): a run or
-compare result (``fesmj optimal`` writes a run's), a validate report, an identify result or a
-sweep. fesmj
+A folder given to ``--out`` holds one result, of one verb's kind (:mod:`fesmj.outputs.kinds`): a
+run's (``fesmj optimal`` writes a run's), a compare's, a validate report, an identify result or
+a sweep. fesmj
 
 - refuses ``--out ''`` (it would write into the current folder), a non-empty folder holding
   anything but the files of its kind (each a regular file, the JSON and CSV ones reading as fesmj
   wrote them, at least one of those present), so it never deletes a file it did not write, a
-  folder holding another kind of fesmj result (a run's files and ``fesmj identify --out``, also
-  through a symbolic link: the folder's contents are checked, wherever it is), and the folder
-  holding a file the command reads (its ``--preset``, ``--config`` or ``--reference``);
+  folder holding another kind of fesmj result (a run's files and ``fesmj identify --out`` or
+  ``fesmj compare --out``, also through a symbolic link: the folder's contents are checked,
+  wherever it is), and the folder holding a file the command reads (its ``--preset``,
+  ``--config`` or ``--reference``);
 - locks the folder while a command uses it (``fcntl.flock`` on the folder itself, so no lock
   file is left behind; the lock ends with the process, also when it is killed) and refuses a
   second fesmj that asks for it meanwhile (a run, compare, sweep, or a render reading a run
@@ -156,8 +157,8 @@ def remove_created_now() -> None:
 def claimed(out_dir: str | os.PathLike, *, kind: str = "run",
             inputs: Sequence[tuple[str, object]] = ()) -> Iterator[Path]:
   """Creates, checks and locks the output folder for the ``with`` block (module docstring);
-  ``kind`` is the result it is for: ``run`` (fesmj run, optimal or compare), ``validate``,
-  ``identify`` or ``sweep``; ``inputs`` the files the command reads, (option, path or None),
+  ``kind`` is the result it is for: ``run`` (fesmj run or optimal), ``compare``,
+  ``validate``, ``identify`` or ``sweep``; ``inputs`` the files the command reads, (option, path or None),
   none of which may lie in the folder.
 
   Raises :class:`InputError` for ``''``, a folder that cannot be created or written, one that is

@@ -1,8 +1,8 @@
 """The kinds of fesmj output folder, the files of each, and how fesmj tells its own files: what
 :mod:`fesmj.outputs.folder` checks before a command writes into a folder.
 
-A folder holds one kind of result: a run or compare result (one kind: a rerun of either replaces
-the other), a validate report, an identify result or a sweep. A file of a kind's name is
+A folder holds one kind of result, one verb's: a run's (``fesmj run`` or ``optimal``), a
+compare's, a validate report, an identify result or a sweep. A file of a kind's name is
 fesmj's when it is a regular file and, for the JSON and CSV ones, reads as fesmj wrote it (a
 ``command`` beginning with ``fesmj``, the time series' header, ...). Temporary names of
 interrupted writes (``.NAME.*.part``, ...) are fesmj's too.
@@ -37,17 +37,20 @@ IDENTIFY_NAMES = ("preset.json", "fit.png", "report.json")
 OUTPUT_NAMES = frozenset(RUN_NAMES + COMPARE_NAMES + VALIDATE_NAMES + IDENTIFY_NAMES)
 #: Files fesmj sweep writes into its folder (:mod:`fesmj.sweep`).
 SWEEP_NAMES = frozenset(("runs.csv", "summary.json", "sweep.png"))
-#: The kinds of output folder, their files, and how a message names a folder of each. A run and
-#: a compare result are one kind (a rerun of either replaces the other, as documented); a
-#: validate report, an identify result and a sweep each are their own: no verb deletes the files
-#: of another kind.
-KINDS = {"run": (frozenset(RUN_NAMES + COMPARE_NAMES), "a fesmj run or compare result",
-                 "run/compare output folder", "config.json, metrics.json or time series"),
+#: The kinds of output folder, their files, and how a message names a folder of each. Each verb
+#: has its own (``fesmj optimal`` writes a run's folder, which ``fesmj render`` reads as one):
+#: no verb deletes the files of another's result.
+KINDS = {"run": (frozenset(RUN_NAMES), "a fesmj run result", "run output folder",
+                 "config.json, metrics.json, failed.json or time series"),
+         "compare": (frozenset(COMPARE_NAMES), "a fesmj compare result", "compare output folder",
+                     "config.json, metrics.json or comparison.csv"),
          "validate": (frozenset(VALIDATE_NAMES), "a fesmj validate report",
                       "validate output folder", "validation.json"),
          "identify": (frozenset(IDENTIFY_NAMES), "a fesmj identify result",
                       "identify output folder", "report.json or preset.json"),
          "sweep": (SWEEP_NAMES, "a fesmj sweep", "sweep folder", "runs.csv or summary.json")}
+#: Names of both a run's and a compare's files: whose a ``config.json`` is, its command says.
+_SHARED = frozenset(RUN_NAMES) & frozenset(COMPARE_NAMES)
 _TEMPORARY = re.compile(r"^\..+(\.part|\.partial\.mp4|\.probe|\.csv\.partial)$")
 _CSV_HEADERS = {"timeseries.csv": "time_s,angle_deg,angle_ref_deg,",
                 "timeseries.partial.csv": "time_s,angle_deg,angle_ref_deg,",
@@ -86,17 +89,32 @@ def _shown(names: list[str]) -> str:
 
 
 def _kind_of_name(name: str) -> str | None:
-  """The kind of output folder whose files include ``name`` (each name is of one kind)."""
+  """The kind of output folder whose files include ``name`` (the first, for a shared name)."""
   for kind, (names, *_) in KINDS.items():
     if name in names:
       return kind
   return None
 
 
+def _owner(entry: Path, kind: str | None) -> str | None:
+  """The kind of result whose file ``entry`` is: its name's, and for a name of both a run's and
+  a compare's files, ``config.json`` by the verb of its command, any other (``metrics.json``)
+  the asking ``kind``'s if that is one of the two."""
+  name = entry.name
+  if name not in _SHARED:
+    return _kind_of_name(name)
+  if name == "config.json":
+    try:
+      command = json.loads(entry.read_text()).get("command")
+      return "compare" if command[1] == "compare" else "run"
+    except (OSError, UnicodeDecodeError, ValueError, AttributeError, TypeError, IndexError):
+      pass
+  return kind if kind in ("run", "compare") else "run"
+
+
 def check_contents(out: Path, kind: str) -> None:
-  """Refuses a folder that holds anything but a fesmj result of ``kind`` (``run``: run or
-  compare; ``validate``, ``identify``, ``sweep``): another kind's files, or files fesmj did not
-  write."""
+  """Refuses a folder that holds anything but a fesmj result of ``kind`` (``run``, ``compare``,
+  ``validate``, ``identify``, ``sweep``): another kind's files, or files fesmj did not write."""
   names, _, folder_words, markers = KINDS[kind]
   identified = False
   others: list[str] = []
@@ -108,8 +126,8 @@ def check_contents(out: Path, kind: str) -> None:
       continue
     regular = entry.is_file() and not entry.is_symlink()
     readable = entry.suffix in (".json", ".csv")
-    owner = _kind_of_name(name)
-    if owner == kind:
+    owner = _owner(entry, kind) if regular else _kind_of_name(name)
+    if owner == kind or (name in names and not regular):
       if not regular:
         raise refuse(out, f"a folder where fesmj can write {name} (it holds a folder or link of "
                      "that name; fesmj deletes nothing it did not write)")
@@ -141,7 +159,7 @@ def check_contents(out: Path, kind: str) -> None:
 
 def result_in(folder: str | os.PathLike) -> tuple[str, list[str]] | None:
   """(what, files) of the fesmj result ``folder`` holds (``what`` as a message names it, e.g.
-  ``a fesmj run or compare result``), or None: a folder holding no file of a fesmj result that
+  ``a fesmj run result``), or None: a folder holding no file of a fesmj result that
   reads as fesmj wrote it (or no folder). ``fesmj render --out`` and ``fesmj record`` use it to
   write nothing into another command's result."""
   found: dict[str, list[str]] = {}
@@ -151,8 +169,10 @@ def result_in(folder: str | os.PathLike) -> tuple[str, list[str]] | None:
   except OSError:
     return None
   for entry in entries:
-    owner = _kind_of_name(entry.name)
-    if owner is None or not entry.is_file():
+    if not entry.is_file():
+      continue
+    owner = _owner(entry, None)
+    if owner is None:
       continue
     found.setdefault(owner, []).append(entry.name)
     if entry.suffix in (".json", ".csv") and _is_fesmj_file(entry) and owner not in identified:
@@ -184,6 +204,6 @@ def check_inputs(out: Path, inputs: Sequence[tuple[str, object]]) -> None:
 
 
 def kind_of_files(names: Sequence[str]) -> str:
-  """The kind of result whose files ``names`` are (``run`` when they are of none)."""
-  kinds = {_kind_of_name(name) for name in names} - {None}
-  return kinds.pop() if len(kinds) == 1 else "run"
+  """The kind of result whose files ``names`` all are (``run`` when no one kind's are)."""
+  kinds = [kind for kind, (files, *_) in KINDS.items() if set(names) <= files]
+  return kinds[0] if len(kinds) == 1 else "run"
