@@ -97,14 +97,18 @@ def test_same_seed_and_actions_give_identical_observations_and_rewards():
   assert not np.array_equal(oa[:len(oc)], oc[:len(oa)])
 
 
-@pytest.mark.parametrize("nthread", [1, 2])
-def test_vector_sub_envs_equal_single_envs_bit_for_bit(nthread):
-  options = dict(profile="clinical", randomize=0.2, overrides=SHORT)
+@pytest.mark.parametrize("nthread, randomize", [(1, 0.2), (2, 0.2), (1, 0.0)],
+                         ids=["1-thread", "2-threads", "renewed-episodes"])
+def test_vector_sub_envs_equal_single_envs_bit_for_bit(nthread, randomize):
+  """Through autoresets: with randomize a new episode (and plant) per reset, without it the
+  episode renewed in place (Episode.renew) in both envs."""
+  options = dict(profile="clinical", randomize=randomize, overrides=SHORT)
   n = 3
   vec = gymnasium.make_vec(ENV, num_envs=n, vectorization_mode="vector_entry_point",
                            nthread=nthread, **options)
   singles = [gymnasium.make(ENV, **options) for _ in range(n)]
   obs_v, _ = vec.reset(seed=40)
+  first = list(vec.episodes)
   obs_s = [s.reset(seed=40 + i)[0] for i, s in enumerate(singles)]
   assert all(np.array_equal(obs_v[i], obs_s[i]) for i in range(n))
   rng = np.random.default_rng(3)
@@ -124,6 +128,8 @@ def test_vector_sub_envs_equal_single_envs_bit_for_bit(nthread):
       assert info_v["clipped_commands"][i] == info["clipped_commands"]
       ends += term or trunc
   assert ends >= n  # every sub-env ended an episode and went on
+  renewed = [a is b for a, b in zip(vec.episodes, first)]
+  assert renewed == [randomize == 0.0] * n  # which reset path ran
   vec.close()
   assert _no_callbacks()
 
