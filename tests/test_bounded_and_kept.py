@@ -214,6 +214,9 @@ def test_render_refuses_another_results_folder_and_the_runs_own_files(capsys, ru
   assert line.startswith(f"fesmj: error: --out='{other / 'video.mp4'}' is not allowed: a file "
                          f"outside {other}, which holds a fesmj run result"), line
   line = _one_error_line(capsys, ["render", str(run_dir), "--still", "0.1",
+                                  "--out", str(other / "run.png")])
+  assert f"a file outside {other}, which holds a fesmj run result" in line, line
+  line = _one_error_line(capsys, ["render", str(run_dir), "--still", "0.1",
                                   "--out", str(run_dir / "timeseries.csv")])
   assert "a file other than the rendered run's own timeseries.csv" in line, line
   assert _folder_bytes(run_dir) == before and _folder_bytes(other) == other_before
