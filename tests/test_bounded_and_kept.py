@@ -54,6 +54,7 @@ def _no_replay(monkeypatch):
   monkeypatch.setattr(model, "_isometric_torque", never)
   monkeypatch.setattr(model, "_free_angle", never)
   monkeypatch.setattr(protocols, "_trains", never)
+  monkeypatch.setattr(protocols, "_steps_run", never)
 
 
 # -- Item 1: sizes from input are bounded before anything is allocated -------------------------
@@ -63,6 +64,7 @@ def _no_replay(monkeypatch):
     (["fatigue", "--duration-s", "1e4"], "duration_s=10000.0"),
     (["twitches", "--timestep-s", "1e-8"], "timestep_s=1e-08"),
     (["multisine", "--timestep-s", "0.05"], "timestep_s=0.05"),
+    (["steps", "--timestep-s", "0.002"], "timestep_s=0.002"),
 ])
 def test_record_lengths_are_bounded_before_the_recording_is_made(capsys, tmp_path, monkeypatch,
                                                                  argv, named):
@@ -70,8 +72,8 @@ def test_record_lengths_are_bounded_before_the_recording_is_made(capsys, tmp_pat
   target = tmp_path / "rec.csv"
   line = _one_error_line(capsys, ["record", argv[0], str(target), *argv[1:]])
   assert line.startswith(f"fesmj: error: {named} is not allowed"), line
-  if argv[1] == "--timestep-s" and argv[2] == "0.05":
-    assert "sample period 0.01 s" in line, line
+  if argv[2] in ("0.05", "0.002"):
+    assert f"sample period {'0.01' if argv[0] == 'multisine' else '0.001'} s" in line, line
   else:
     assert "2,000,000 physics steps" in line, line
   assert not target.exists()

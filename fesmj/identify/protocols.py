@@ -49,7 +49,7 @@ from fesmj.identify.recording import Recording
 
 __all__ = ["PROTOCOLS", "make_recording", "TORQUE_NOISE_NM", "SAMPLE_PERIOD_S",
            "TORQUE_SAMPLE_PERIOD_S", "FREE_KNEE_PROTOCOLS", "check_settings",
-           "ISOMETRIC_BACKEND"]
+           "ISOMETRIC_BACKEND", "STEPS_SAMPLE_PERIOD_S"]
 
 #: The protocols, each with a line of what it identifies.
 PROTOCOLS = {
@@ -71,6 +71,9 @@ SAMPLE_PERIOD_S = 0.01
 #: Sample period (s) of an isometric torque [choice]: 1 kHz, the usual acquisition rate of an
 #: isokinetic dynamometer's torque channel (a 0.1 s force rise then has 100 samples).
 TORQUE_SAMPLE_PERIOD_S = 0.001
+#: Sample period (s) of ``steps``: the controller's 1 ms period (its commands are what was
+#: delivered).
+STEPS_SAMPLE_PERIOD_S = 1e-3
 #: Torque noise SD (N m) [choice]: 0.2 N m, about 1 % of the 20-50 N m FES knee torques of the
 #: physio preset, the order of an isokinetic dynamometer's torque resolution.
 TORQUE_NOISE_NM = 0.2
@@ -172,6 +175,13 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
   from fesmj.loop.records import steps_for
   stim = config.stimulation
   h = config.solver.timestep_s or 1e-4  # the physics step (s; the MJCF's 1e-4 s by default)
+  # Each sample lasts whole physics steps: the step is at most the sample period (the samples
+  # are then no more than the steps, which steps_for bounds below, or run_config_tracking).
+  period = (STEPS_SAMPLE_PERIOD_S if protocol == "steps" else SAMPLE_PERIOD_S
+            if protocol in FREE_KNEE_PROTOCOLS else TORQUE_SAMPLE_PERIOD_S)
+  if h > period * (1.0 + 1e-9):
+    raise InputError("timestep_s", h, f"a physics step of at most the {protocol} protocol's "
+                     f"sample period {period:g} s (each sample lasts whole steps)")
   if duration_s is not None and protocol != "steps":  # before any train is made from it
     steps_for(duration_s, h, blame=("duration_s", duration_s))
   if protocol == "steps":  # (run_config_tracking bounds its run as fesmj run does)
@@ -180,13 +190,8 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
     truth = {"angle_deg": angle}
   else:
     kind, length, quad, ham, initial = _stimulation(protocol, stim, duration_s)
-    period = SAMPLE_PERIOD_S if kind == "free" else TORQUE_SAMPLE_PERIOD_S
     # Bounded before any per-sample array is made: the replay takes one physics step per step
-    # (at most MAX_PHYSICS_STEPS) and holds each sample over whole steps (so the step is at
-    # most the sample period, and the samples are no more than the steps).
-    if h > period * (1.0 + 1e-9):
-      raise InputError("timestep_s", h, f"a physics step of at most the {protocol} protocol's "
-                       f"sample period {period:g} s (each sample lasts whole steps)")
+    # (at most MAX_PHYSICS_STEPS).
     steps_for(length, h, blame=("duration_s", duration_s) if duration_s is not None else
               ("timestep_s", h))
     n = int(round(length / period)) + 1
@@ -233,7 +238,7 @@ def _steps_run(config, backend: str, duration_s: float | None):
   """The paper's steps in closed loop, sampled every 1 ms: (t, I_q, I_h, PW, true angle deg)."""
   from fesmj.tracking import run_config_tracking
   import dataclasses
-  period = 1e-3
+  period = STEPS_SAMPLE_PERIOD_S
   h = config.solver.timestep_s or 1e-4
   every = int(round(period / h))
   overrides = dict(config.controller.overrides)
