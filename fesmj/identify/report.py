@@ -79,15 +79,15 @@ def _header_presets(paths: Sequence[str]) -> dict[str, str]:
   out = {}
   for path in paths:
     try:
-      lines = open(path, encoding="utf-8-sig").read().splitlines()
+      with open(path, encoding="utf-8-sig") as f:
+        for line in f:  # the header lines only: the rows may be many
+          if not line.startswith("#"):
+            break
+          key, sep, value = line[1:].partition("=")
+          if sep and key.strip() == "preset":
+            out[path] = value.strip()
     except (OSError, UnicodeDecodeError):
       continue
-    for line in lines:
-      if not line.startswith("#"):
-        break
-      key, sep, value = line[1:].partition("=")
-      if sep and key.strip() == "preset":
-        out[path] = value.strip()
   return out
 
 
