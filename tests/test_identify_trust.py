@@ -163,6 +163,23 @@ def test_a_file_name_with_a_line_break_is_escaped_in_the_header_and_re_reads(tmp
     assert repr(odd)[1:-1] in rec.header["command"] and rec.kind == "isometric"
 
 
+def test_a_header_the_reader_would_refuse_is_not_written():
+  import dataclasses
+
+  from fesmj.config import RunConfig
+  from fesmj.errors import InputError
+  from fesmj.identify.protocols import make_recording
+  from fesmj.identify.recording import parse_recording, recording_bytes
+  config = RunConfig.parse({})
+  rec = make_recording("emd", config, duration_s=0.05, header={"note.who": "me"})
+  again = parse_recording(recording_bytes(rec), "again.csv", config.stimulation)
+  assert again.header["note.who"] == "me" and again.header["protocol"] == "emd"
+  for key in ("operator", "initial_angle_deg", "set.a=b"):  # unknown, the other kind's, an =
+    odd = dataclasses.replace(rec, header={**rec.header, key: "30"})
+    with pytest.raises(InputError, match="header key"):
+      recording_bytes(odd)
+
+
 # -- A recording the model cannot explain, and the header's preset ----------------------------
 
 def test_a_recording_in_the_wrong_unit_is_not_identifiable_and_says_why(tmp_path, capsys):

@@ -252,7 +252,7 @@ def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = N
 
 def recording_bytes(recording: Recording) -> bytes:
   """The CSV of ``recording`` (header lines, then the columns, 12 significant digits), which
-  :func:`read_recording` reads back."""
+  :func:`read_recording` reads back: a header key it would refuse is an InputError here."""
   from fesmj.outputs.files import csv_bytes
   header = dict(recording.header)
   header.update(kind=recording.kind)
@@ -263,6 +263,13 @@ def recording_bytes(recording: Recording) -> bytes:
   for column, key in (("angle_deg", "angle_noise_sd_deg"), ("torque_nm", "torque_noise_sd_nm")):
     if column in recording.noise_sd:
       header[key] = f"{recording.noise_sd[column]:.12g}"
+  for key in header:  # what the reader would refuse is not written (the file must re-read)
+    if "=" in key or not (READ_KEYS.get(key, recording.kind) in (None, recording.kind)
+                          and (key in READ_KEYS or key in NOTE_KEYS
+                               or key.startswith(("set.", "note.")))):
+      raise InputError(f"{recording.name} header key", key, f"a key read_recording takes "
+                       f"for a {recording.kind} knee: {', '.join(READ_KEYS)}, "
+                       f"{', '.join(NOTE_KEYS)}, set.KEY or note.KEY")
   lines = "".join(f"# {_one_line(k)}={_one_line(v)}\n" for k, v in header.items())
   columns = {"time_s": recording.time_s, "current_q_ma": recording.current_q_ma,
              "current_h_ma": recording.current_h_ma, "pulse_width_us": recording.pulse_width_us,
