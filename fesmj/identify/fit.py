@@ -340,8 +340,8 @@ def fit(recordings: Sequence, keys: Sequence[str], make_config: Callable, predic
                     or against[i])
     # No interval where the model does not explain the recordings: it would be the noise's
     # interval around a fit to something else.
-    estimates.append(Estimate(key, float(x[i]), (float(x[i] - half), float(x[i] + half))
-                              if math.isfinite(half) and explained else None, float(sd_x[i]), ok, at_bound,
+    ci = (float(x[i] - half), float(x[i] + half)) if math.isfinite(half) and explained else None
+    estimates.append(Estimate(key, float(x[i]), ci, float(sd_x[i]), ok, at_bound,
                               _field(key)["unit"], float(start[i]), (float(lo[i]), float(hi[i]))))
     if against[i]:
       warnings.append(f"{key}: against a constraint between the fitted parameters (a step "
