@@ -732,3 +732,11 @@ def test_renewed_episodes_run_as_rebuilt_ones_bit_for_bit(options):
   assert np.array_equal(runs["fast"], runs["plain"])
   assert len(runs["fast"]) > 3 * 15 * 8  # three whole episodes were compared
 
+
+
+def test_a_reference_too_long_for_the_step_is_an_error_naming_the_csv(tmp_path):
+  csv = tmp_path / "long.csv"
+  csv.write_text("time_s,angle_deg\n0,90\n3000,80\n")  # 3e6 physics steps at 1 ms
+  with pytest.raises(InputError) as err:
+    gymnasium.make(ENV, reference_csv=str(csv))
+  assert err.value.field == "reference_csv" and "2,000,000 physics steps" in str(err.value)

@@ -113,7 +113,7 @@ class KneeFESEnv(gymnasium.Env):
     """Starts an episode (module docstring); ``options`` is not used (an error if given).
     Without domain randomisation the episode before is renewed in place (its arrays, this
     env's ``MjData`` and the kernel's arguments kept: :meth:`Episode.renew`), so a reset costs
-    less than an env step; with it, each reset builds the drawn plant."""
+    a few copies; with it, each reset builds the drawn plant."""
     super().reset(seed=seed)
     if options:
       from fesmj.errors import InputError

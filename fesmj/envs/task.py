@@ -46,11 +46,14 @@ class KneeTask:
                                  reference_csv=self.config.scenario.reference_csv,
                                  angle_range_deg=(math.degrees(lo), math.degrees(hi)))
     # Every per-step array is sized from n_total: bounded (MAX_PHYSICS_STEPS) before any is made,
-    # naming timestep_s when the duration fits at the default step (the step set the count).
+    # naming timestep_s when the duration fits at the default step (the step set the count),
+    # else what set the duration (the reference CSV or the scenario).
     blame = None
     if self.h < DEFAULT_TIMESTEP_S and self.scenario.duration_s / DEFAULT_TIMESTEP_S < (
         MAX_PHYSICS_STEPS):
       blame = ("timestep_s", self.h)
+    elif options.reference_csv is not None:
+      blame = ("reference_csv", options.reference_csv)
     self.n_total = steps_for(self.scenario.duration_s, self.h, "scenario.duration_s",
                              blame=blame)
     device = self.stim.profile is not None
@@ -122,7 +125,7 @@ class KneeTask:
   def rest_state(self, plant) -> tuple[np.ndarray, np.ndarray]:
     """(MuJoCo's ``mjSTATE_INTEGRATION`` vector, the record of :data:`RECORD_SPEC`) of
     ``plant`` at rest: fesmj's initial state (``KneeState()`` on the ``rest`` keyframe), as
-    ``fesmj run`` starts. Made once for the task's own plant (read only: copy to change)."""
+    ``fesmj run`` starts. Made once for the task's own plant (shared: never write into them)."""
     if plant is self.plant and self._rest is not None:
       return self._rest
     from fesmj.loop.records import KneeState
@@ -133,8 +136,6 @@ class KneeTask:
     mujoco.mj_getState(m, stepper.d, integration, mujoco.mjtState.mjSTATE_INTEGRATION)
     record = np.empty(self.nrec)
     mujoco.mj_getState(m, stepper.d, record, RECORD_SPEC)
-    for array in (integration, record):
-      array.flags.writeable = False
     if plant is self.plant:
       self._rest = integration, record
     return integration, record
