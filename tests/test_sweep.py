@@ -51,8 +51,12 @@ def _rows(path):
 
 def test_one_and_two_workers_give_identical_runs(tmp_path):
   cfg = SweepConfig(**SHORT)
+  before = set(multiprocessing.active_children())
   one = run_sweep(cfg, tmp_path / "one", workers=1)
   two = run_sweep(cfg, tmp_path / "two", workers=2)
+  # The idle workers are ended when the last row is in (not shut down gracefully): none is
+  # left behind, and none was a zombie (active_children joins the ended ones).
+  assert not set(multiprocessing.active_children()) - before
   a, b = _rows(tmp_path / "one"), _rows(tmp_path / "two")
   assert sorted(a) == sorted(b) == [0, 1, 2, 3]
   for k in a:

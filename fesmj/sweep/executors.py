@@ -124,15 +124,20 @@ def _end_pool(pool: ProcessPoolExecutor) -> None:
 
 @contextlib.contextmanager
 def _pool(workers: int, context):
-  """A process pool that is ended at once (``_end_pool``) when the block is left by an
-  exception, an interrupt or the closing of the generator using it."""
+  """A process pool that is ended at once (``_end_pool``) when the block is left, by an
+  exception, an interrupt, the closing of the generator using it, or normally.
+
+  Normally every run submitted has returned its row by then (``run_local`` leaves the block
+  only after the last one), so the workers are idle: they are terminated rather than shut down
+  gracefully. A graceful shutdown waits for each worker's interpreter to tear down MuJoCo, numba
+  and LLVM, about 0.4 s on this machine, all of it after the last run, so serial time that the
+  sweep's wall clock pays once whatever the number of workers (issue 22: it was part of where a
+  second worker's gain went)."""
   pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_ignore_sigint)
   try:
     yield pool
-  except BaseException:
+  finally:
     _end_pool(pool)
-    raise
-  pool.shutdown(wait=True)
 
 
 def run_local(cfg: SweepConfig, indices: list[int], workers: int,
