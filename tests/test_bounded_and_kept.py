@@ -114,6 +114,30 @@ def test_isometric_train_inputs_are_bounded_before_the_arrays():
                  duration_s=3.5e3, timestep_s=1e-4)
 
 
+def test_a_recording_is_bounded_in_lines_and_bytes_before_it_is_parsed(capsys, tmp_path,
+                                                                      monkeypatch):
+  from fesmj.identify import recording as rec
+  monkeypatch.setattr(rec, "MAX_RECORDING_ROWS", 5)
+  monkeypatch.setattr(rec, "MAX_RECORDING_BYTES", 400)
+  path = tmp_path / "rec.csv"
+  _isometric_recording(path, "1")  # 5 lines: read (the fit itself is not what is tested here)
+  assert len(rec.read_recording(path, fesmj.StimulationParams()).time_s) == 3
+  # A sixth line is refused before any line is parsed: the row after it is not a number.
+  path.write_text(path.read_text() + "not,a,row\n")
+  out = tmp_path / "fit"
+  line = _one_error_line(capsys, ["identify", str(path), "--fit", "quadriceps.max_force_n",
+                                  "--out", str(out)])
+  assert line.startswith("fesmj: error: rec.csv rows='6 lines' is not allowed: at most 5 "
+                         "lines, header included"), line
+  # A file over the byte bound is refused before it is read.
+  path.write_text("# note.pad=" + "x" * 400 + "\n")
+  line = _one_error_line(capsys, ["identify", str(path), "--fit", "quadriceps.max_force_n",
+                                  "--out", str(out)])
+  assert line.startswith("fesmj: error: rec.csv size='412 bytes' is not allowed: at most 400 "
+                         "bytes"), line
+  assert sorted(p.name for p in tmp_path.iterdir()) == ["rec.csv"]
+
+
 def test_reference_rows_are_bounded_while_the_file_is_read(capsys, tmp_path, monkeypatch):
   from fesmj.scenarios import references
   monkeypatch.setattr(references, "MAX_REFERENCE_ROWS", 4)

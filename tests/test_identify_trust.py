@@ -115,6 +115,11 @@ FREE = ["0,0,0,300,90", "0.01,0,0,300,90.5"]
     (["kind=free", "initial_angle_deg=-40"], FREE, "angle_deg", "initial_angle_deg"),
     (["kind=free"], ["0,0,0,300,90", "0.01,0,0,300,1e9"], "angle_deg", "angle_deg at t=0.01"),
     (["kind=free"], ["0,0,0,300,90", "0.01,0,0,300,-25"], "angle_deg", "angle_deg at t=0.01"),
+    # A torque in N mm (a knee's 35 N m written as 35000) was fitted as it stood.
+    (["kind=isometric"], ["0,0,0,300,0.1", "0.001,0,0,300,35000"], "torque_nm",
+     "torque_nm at t=0.001 s=35000.0 is not allowed: a knee moment within +-1000 N m"),
+    (["kind=isometric"], ["0,0,0,300,-1000.5", "0.001,0,0,300,0.2"], "torque_nm",
+     "torque_nm at t=0 s=-1000.5"),
     # Both measured columns: the angle was silently dropped.
     (["kind=isometric"], ["0,0,0,300,90,0.1", "0.001,0,0,300,90,0.2"], "angle_deg,torque_nm",
      "columns"),

@@ -41,12 +41,18 @@ BACKENDS = ("mujoco", "analytic")
 #: (0.2 deg) and a few degrees of misplacement, far below an angle written in the wrong unit or
 #: a knee turned over.
 ANGLE_MARGIN_DEG = 10.0
+#: The largest knee moment (N m) a recording's torque column may hold [choice]: about three
+#: times the strongest knee extension moments measured in adults (peak isometric and isokinetic
+#: moments of strong subjects lie near 250-350 N m), so any real measurement passes while a
+#: column written in N cm or N mm, or a load cell's raw counts, is refused.
+MAX_TORQUE_NM = 1000.0
 
 
 def check_recording(recording, config, *, measured: bool = True) -> None:
   """Raises InputError unless the knee of ``config`` can have ``recording``'s angles: a free
   knee's initial angle and an isometric knee's angle within the joint range, and (``measured``)
-  every measured angle within :data:`ANGLE_MARGIN_DEG` of it."""
+  every measured angle within :data:`ANGLE_MARGIN_DEG` of it, every measured torque within
+  :data:`MAX_TORQUE_NM`."""
   lo, hi = config.plant.joint.range_min_deg, config.plant.joint.range_max_deg
   if recording.kind == "free" and not lo <= recording.initial_angle_deg <= hi:
     raise InputError(f"{recording.name} initial_angle_deg", recording.initial_angle_deg,
@@ -54,6 +60,12 @@ def check_recording(recording, config, *, measured: bool = True) -> None:
   if recording.kind == "isometric" and not lo <= recording.knee_angle_deg <= hi:
     raise InputError(f"{recording.name} knee_angle_deg", recording.knee_angle_deg,
                      f"within the joint range [{lo:g}, {hi:g}] deg")
+  torque = recording.measured.get("torque_nm") if measured else None
+  if torque is not None and (np.abs(torque) > MAX_TORQUE_NM).any():
+    k = int(np.argmax(np.abs(torque) > MAX_TORQUE_NM))
+    raise InputError(f"{recording.name} torque_nm at t={recording.time_s[k]:g} s",
+                     float(torque[k]), f"a knee moment within +-{MAX_TORQUE_NM:g} N m (about "
+                     "three times the strongest measured; is the column in N m?)")
   angle = recording.measured.get("angle_deg") if measured else None
   if angle is not None:
     outside = (angle < lo - ANGLE_MARGIN_DEG) | (angle > hi + ANGLE_MARGIN_DEG)

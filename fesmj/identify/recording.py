@@ -29,8 +29,9 @@ or fewer values than columns, a value that is not a plain decimal (``1_0`` is no
 :func:`fesmj.records.parse_decimal`) or not finite, time that does not increase, a stimulation
 the stimulator could not deliver (:func:`fesmj.stimulator.check_command` against the run's
 :class:`~fesmj.stimulator.StimulationParams`), a noise SD outside :data:`NOISE_SD_RANGE`, a
-header key of the other kind of recording. The angles are checked against the knee's joint
-range where the knee is known (:func:`fesmj.identify.model.check_recording`). A UTF-8
+header key of the other kind of recording, a file over :data:`MAX_RECORDING_BYTES` or
+:data:`MAX_RECORDING_ROWS` lines (refused before it is parsed). The angles are checked against
+the knee's joint range where the knee is known (:func:`fesmj.identify.model.check_recording`). A UTF-8
 byte-order mark (a spreadsheet's) is skipped.
 
 :func:`recording_bytes` writes a header value's characters that are not printable (a line break
@@ -55,7 +56,8 @@ import numpy as np
 from fesmj.errors import InputError
 
 __all__ = ["Recording", "read_recording", "recording_bytes", "STIMULATION_COLUMNS",
-           "MEASURED_COLUMNS", "KINDS", "READ_KEYS", "NOTE_KEYS", "NOISE_SD_RANGE"]
+           "MEASURED_COLUMNS", "KINDS", "READ_KEYS", "NOTE_KEYS", "NOISE_SD_RANGE",
+           "MAX_RECORDING_ROWS", "MAX_RECORDING_BYTES"]
 
 #: The delivered stimulation, held from each sample to the next.
 STIMULATION_COLUMNS = ("current_q_ma", "current_h_ma", "pulse_width_us")
@@ -76,6 +78,16 @@ NOTE_KEYS = ("protocol", "backend", "seed", "command", "preset")
 #: to 1e3 (an angle noise of several turns, a torque noise beyond any knee's moment: not a
 #: measurement).
 NOISE_SD_RANGE = (1e-6, 1e3)
+#: Most lines (header, column names and samples) a recording may have [choice]: the same
+#: bound as a reference CSV's (:data:`fesmj.scenarios.references.MAX_REFERENCE_ROWS`), a sample
+#: every 0.2 ms of the longest run fesmj simulates (200 s); a recorded session at a
+#: stimulator's 20-50 Hz or a goniometer's 1 kHz fits many times over. The reader holds the
+#: file's text, its lines and their fields at once (about 400 bytes a row), so the bound keeps it
+#: near 400 MB, where a 10-million-row file grew to several GB (issue 22, item 1).
+MAX_RECORDING_ROWS = 1_000_000
+#: Most bytes a recording file may have [choice]: its row bound at 200 bytes a row (a row of five
+#: numbers written by ``fesmj record`` takes about 60), checked before the file is read.
+MAX_RECORDING_BYTES = 200 * MAX_RECORDING_ROWS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -138,6 +150,11 @@ def read_recording(path: str | Path, stim: Any) -> Recording:
   cycle and charge it can deliver). Raises InputError naming the file, column and row."""
   path = Path(path)
   try:
+    size = path.stat().st_size  # before reading: a huge file is refused before it is held
+    if size > MAX_RECORDING_BYTES:
+      raise InputError(f"{path.name} size", f"{size:,} bytes",
+                       f"at most {MAX_RECORDING_BYTES:,} bytes (200 a row of the "
+                       f"{MAX_RECORDING_ROWS:,} rows a recording may have)")
     data = path.read_bytes()
   except OSError as err:
     raise InputError("recording", str(path), f"a readable CSV file ({err.strerror})") from None
@@ -147,6 +164,11 @@ def read_recording(path: str | Path, stim: Any) -> Recording:
 def parse_recording(data: bytes, name: str, stim: Any, *, sha256: str | None = None) -> Recording:
   """:func:`read_recording` of a file's bytes ``data``; ``name`` names it in errors."""
   from fesmj.stimulator import StimulationCommand, check_command
+  lines_in_file = data.count(b"\n") + (not data.endswith(b"\n"))
+  if lines_in_file > MAX_RECORDING_ROWS:  # counted in the bytes, before any line is made
+    raise InputError(f"{name} rows", f"{lines_in_file:,} lines",
+                     f"at most {MAX_RECORDING_ROWS:,} lines, header included (a sample every "
+                     "0.2 ms of the longest run fesmj takes, 200 s)")
   try:
     text = data.decode("utf-8-sig")  # -sig: the byte-order mark a spreadsheet writes first
   except UnicodeDecodeError:
