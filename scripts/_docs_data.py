@@ -21,9 +21,13 @@ DATA = ROOT / "docs" / "data"
 
 def machine() -> dict[str, Any]:
   """The machine a measurement ran on: CPUs this process may use, the load average (a busy
-  machine slows timings; the pages say so), the processor and the versions that matter."""
+  machine slows timings; the pages say so), the processor and the versions that matter (results
+  may change in the last bits with any of them)."""
+  import casadi
   import mujoco
+  import numba
   import numpy
+  import scipy
   try:
     cpus = len(os.sched_getaffinity(0))
   except AttributeError:  # not on Linux
@@ -31,7 +35,8 @@ def machine() -> dict[str, Any]:
   return dict(cpus=cpus, load_average_1min=round(os.getloadavg()[0], 2),
               processor=platform.processor() or platform.machine(),
               python=platform.python_version(), mujoco=mujoco.__version__,
-              numpy=numpy.__version__)
+              numpy=numpy.__version__, scipy=scipy.__version__, numba=numba.__version__,
+              casadi=casadi.__version__)
 
 
 def write_data(path: str | os.PathLike, results: Any, *, started: dict[str, Any]) -> Path:

@@ -103,7 +103,7 @@ def _validation_table(data):
 def _paper_runs(data) -> dict:
   """results.json back into the ``runs`` mapping of reproduce_paper's table functions."""
   runs = {}
-  for key, metrics in data.items():
+  for key, metrics in data["results"].items():
     run = None if "failed" in metrics else types.SimpleNamespace(metrics=metrics)
     runs[tuple(key.split(" | "))] = (run, metrics.get("failed"))
   return runs
@@ -132,7 +132,7 @@ def _readings_table(data):
 @renderer("scripts/robustness.py", "table")
 def _robustness_table(data):
   results = {}
-  for key, summary in data.items():
+  for key, summary in data["results"].items():
     label, fraction = key.rsplit(" | ", 1)
     results[(label, float(fraction))] = summary
   return _script("robustness").table(results)
@@ -141,7 +141,7 @@ def _robustness_table(data):
 @renderer("scripts/robustness.py", "baselines_meeting_bar", table=False)
 def _baselines_meeting_bar(data):
   """The lowest fraction of knees meeting the step bar over the baselines' rows (not HOSM)."""
-  rows = [s for key, s in data.items() if not key.startswith("hosm")]
+  rows = [s for key, s in data["results"].items() if not key.startswith("hosm")]
   return f"{100 * min(s['fraction_meeting_bar'] for s in rows):.0f} %"
 
 
@@ -202,8 +202,10 @@ def _env_speed_verdict(data):
 @renderer("scripts/env_docs.py", "accuracy_table")
 def _env_accuracy_table(data):
   acc = data["results"]["accuracy"]
-  lines = ["| options | closed loop: RMS error at 1 ms, deg | at 1e-4 s, deg | open-loop replay: "
-           "largest angle difference, deg (over its first s) |", "|---|---|---|---|"]
+  step_ms = 1e3 * acc["default"]["timestep_s"]  # the env's default step the data was made at
+  lines = [f"| options | closed loop: RMS error at {step_ms:g} ms, deg | at 1e-4 s, deg | "
+           "open-loop replay: largest angle difference, deg (over its first s) |",
+           "|---|---|---|---|"]
   for key, label in (("default", "defaults (paper knee, ideal loop)"),
                      ("clinical", "`profile=\"clinical\"`")):
     a = acc[key]

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))  # _docs_data
+from _docs_data import machine, write_data  # noqa: E402
 
 OUT = ROOT / "docs" / "data" / "optimal.json"
 CASES = ("optimal_steps_ideal", "optimal_steps_clinical", "optimal_gait_ideal",
@@ -124,6 +124,7 @@ def main() -> int:
   parser.add_argument("--pages", action="store_true",
                       help=f"only rewrite {PAGE} from {OUT.relative_to(ROOT)} (runs nothing)")
   args = parser.parse_args()
+  started = machine()
   if args.pages:
     print(f"rewrote {', '.join(write_page()) or f'nothing: {PAGE} was current'}")
     return 0
@@ -139,15 +140,13 @@ def main() -> int:
                "limit" if unconverged else ""), flush=True)
     if args.case:
       return 0
-  data = dict(machine=dict(processor=platform.processor() or platform.machine(),
-                           cpus=os.cpu_count(), python=platform.python_version()),
-              cases={name: json.loads((work / f"{name}.json").read_text()) for name in CASES})
+  data = dict(cases={name: json.loads((work / f"{name}.json").read_text()) for name in CASES})
   for scenario in ("steps", "gait"):
     limit = data["cases"][f"optimal_{scenario}_clinical"]["rms_error_deg"]
     nmpc = data["cases"][f"nmpc_{scenario}_clinical"]["rms_error_deg"]
     data[f"nmpc_over_limit_{scenario}_clinical"] = nmpc / limit
-  OUT.write_text(json.dumps(data, indent=1) + "\n")
-  print(f"wrote {OUT}")
+  # The script, command, date, fesmj's version and the machine's versions beside the results.
+  write_data(OUT, data, started=started)
   return 0
 
 

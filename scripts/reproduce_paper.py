@@ -14,7 +14,8 @@ Writes into OUT:
   by side, the paper's gains, with the currents and the delivered charge.
 - ``controller_table.md``, ``gait_study.md`` and ``readings_table.md``: the tables printed here.
 - ``results.json``: every run's metrics (the readings' runs also their switching:
-  ``u_sign_changes_per_s`` and ``largest_current_step_ma``).
+  ``u_sign_changes_per_s`` and ``largest_current_step_ma``) under ``results``, with the script,
+  command, date, fesmj version and the machine's versions (``_docs_data.write_data``).
 
 All runs use the paper body preset and the MJCF model (``--backend analytic`` uses the twin).
 """
@@ -22,11 +23,13 @@ All runs use the paper body preset and the MJCF model (``--backend analytic`` us
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing
 import sys
 import time
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # _docs_data
+from _docs_data import machine, write_data  # noqa: E402
 
 #: (row label, controller, overrides) of the controller table: the HOSM with the paper's gains,
 #: the HOSM with a faster V_M (the gait study's remedy), and the tuned baselines.
@@ -282,6 +285,7 @@ def main(argv=None) -> int:
   parser.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
   parser.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
   args = parser.parse_args(argv)
+  started = machine()
   out = Path(args.out)
   out.mkdir(parents=True, exist_ok=True)
   jobs = [(("table", s, label), s, c, o, args.backend) for s in SCENARIOS
@@ -311,7 +315,7 @@ def main(argv=None) -> int:
   (out / "readings_table.md").write_text(readings + "\n")
   results = {" | ".join(map(str, k)): (r.metrics if r is not None else {"failed": e})
              for k, (r, e) in runs.items()}
-  (out / "results.json").write_text(json.dumps(results, indent=2))
+  write_data(out / "results.json", results, started=started)
   written = _figures(runs, out)
   print(f"\nwrote {', '.join(str(p) for p in written)} and the tables into {out} "
         f"({time.perf_counter() - start:.0f} s)")

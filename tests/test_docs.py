@@ -9,6 +9,7 @@ version (:data:`REFERENCE`), an input or a bar by its form (:data:`FORM`), or a 
 or a count listed in :data:`NOT_RESULTS` with the page it belongs to.
 """
 
+import datetime
 import json
 import re
 import shutil
@@ -358,8 +359,24 @@ def test_every_block_names_a_script_that_exists_and_wrote_its_data():
       script = m["script"]
       assert (ROOT / script).is_file(), (page, script)
       data = json.loads((ROOT / docs_pages.DATA_FILES[script]).read_text())
-      if "script" in data:  # the files written through scripts/_docs_data.py say who wrote them
-        assert data["script"] == script, (page, script, data["script"])
+      assert data["script"] == script, (page, script, data["script"])
+
+
+def test_every_json_under_docs_names_its_script_command_date_and_versions():
+  """Every number file of the pages says who wrote it, how, when and on which versions
+  (scripts/_docs_data.py write_data), so that a reader can rerun it and know what it ran on."""
+  found = sorted((ROOT / "docs").rglob("*.json"))
+  assert {p.relative_to(ROOT).as_posix() for p in found} >= set(docs_pages.DATA_FILES.values())
+  for path in found:
+    data = json.loads(path.read_text())
+    where = path.relative_to(ROOT).as_posix()
+    assert isinstance(data, dict) and {"script", "command", "written", "fesmj", "results"} \
+        <= set(data), where
+    assert (ROOT / data["script"]).is_file() and data["command"].startswith(
+        f"python {data['script']}"), (where, data["script"], data["command"])
+    datetime.date.fromisoformat(data["written"])
+    versions = data["machine_at_start"]
+    assert {"python", "mujoco", "numpy"} <= set(versions), (where, versions)
 
 
 def test_script_written_tables_are_those_of_their_json():
