@@ -42,6 +42,10 @@ from _docs_data import DATA, machine, write_data  # noqa: E402
 FIGURES = ROOT / "docs" / "figures"
 
 CONTROLLERS = ("hosm", "super_twisting", "smc", "pid")
+#: The physics step PPO trains and is evaluated at (s): 1 ms, the step its results on
+#: docs/envs.md were trained at and the one the feedback controllers run at beside it
+#: (``--timestep-s 1e-3``); the env's default is 2 ms since (fesmj.envs.options).
+TIMESTEP_S = 1e-3
 
 
 def evaluate(model, seed: int = 1000) -> dict:
@@ -49,7 +53,7 @@ def evaluate(model, seed: int = 1000) -> dict:
   import gymnasium
 
   import fesmj.envs
-  env = gymnasium.make(fesmj.envs.ENV_ID)
+  env = gymnasium.make(fesmj.envs.ENV_ID, timestep_s=TIMESTEP_S)
   obs, _ = env.reset(seed=seed)
   total = 0.0
   while True:
@@ -108,7 +112,8 @@ def main(argv=None) -> int:
 
   import fesmj.envs
   torch.set_num_threads(1)  # the envs and the update share the machine's cores
-  vec = make_vec_env(lambda: gymnasium.make(fesmj.envs.ENV_ID), n_envs=args.envs,
+  vec = make_vec_env(lambda: gymnasium.make(fesmj.envs.ENV_ID, timestep_s=TIMESTEP_S),
+                     n_envs=args.envs,
                      seed=args.seed)
   model = PPO("MlpPolicy", vec, n_steps=1024, batch_size=256, gamma=0.98, learning_rate=3e-4,
               seed=args.seed, verbose=0, device="cpu")

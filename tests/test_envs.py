@@ -65,8 +65,15 @@ def test_check_env_passes_with_render_mode(options):
   assert _no_callbacks()
 
 
-def test_one_env_step_is_one_pulse_of_the_device():
-  env = gymnasium.make(ENV, profile="clinical").unwrapped
+@pytest.mark.parametrize("timestep_s, apart, total", [
+    (None, {16, 17}, 100),  # the default 2 ms: pulses 16 or 17 steps apart
+    (1e-3, {33, 34}, 200),
+])
+def test_one_env_step_is_one_pulse_of_the_device(timestep_s, apart, total):
+  options = {} if timestep_s is None else {"timestep_s": timestep_s}
+  env = gymnasium.make(ENV, profile="clinical", **options).unwrapped
+  h = env.task.h
+  assert h == (2e-3 if timestep_s is None else timestep_s)
   assert env.task.control_period_s == pytest.approx(1 / 30)  # RehaStim 2 at 30 Hz
   env.reset(seed=1)
   counts = []
@@ -74,11 +81,12 @@ def test_one_env_step_is_one_pulse_of_the_device():
     n0, nstep = env.episode.segment
     counts.append(nstep)
     _, _, _, _, info = env.step(np.array([0.0, -1.0]))
-  # 1 ms physics steps: pulses 33 or 34 steps apart, 200 ms of them in six pulses
-  assert set(counts) <= {33, 34} and sum(counts) == 200
-  # the device's clock starts with the first command, 20 ms late (its latency): onsets at
-  # m = n - 20 with a new floor(m h f), m < 180
-  assert info["pulses"] == math.floor(179 * 1e-3 * 30 + 1e-9) + 1
+  # six pulses of 1/30 s span 200 ms of physics steps, each pulse a whole number of them
+  assert set(counts) <= apart and sum(counts) == total
+  # the device's clock starts with the first command, 20 ms late (its latency, 20 ms / h
+  # steps): onsets at m = n - 0.02 / h with a new floor(m h f), m < total - 0.02 / h
+  last = total - round(0.02 / h) - 1
+  assert info["pulses"] == math.floor(last * h * 30 + 1e-9) + 1
   default = gymnasium.make(ENV).unwrapped
   assert default.task.control_period_s == pytest.approx(0.02)
   assert env.metadata["render_fps"] == pytest.approx(30.0)
@@ -460,7 +468,7 @@ def test_options_accept_numpy_numbers_and_a_reference_csv(tmp_path):
   csv.write_text("time_s,angle_deg\n0,90\n0.5,80\n1.0,70\n")
   env = gymnasium.make(ENV, reference_csv=str(csv)).unwrapped  # no scenario needed
   obs, _ = env.reset(seed=0)
-  assert env.task.scenario.name == "reference" and env.task.n_total == 1000
+  assert env.task.scenario.name == "reference" and env.task.n_total == 500  # 1 s at 2 ms
   assert obs[3] == pytest.approx(math.radians(90 - 20 * 0.02), rel=1e-9)  # interpolated preview
   assert gymnasium.make(ENV).unwrapped.task.scenario.name == "steps"
   for options, field in ((dict(preview=2.5), "preview"), (dict(timestep_s=7e-4), "timestep_s"),
@@ -736,7 +744,7 @@ def test_renewed_episodes_run_as_rebuilt_ones_bit_for_bit(options):
 
 def test_a_reference_too_long_for_the_step_is_an_error_naming_the_csv(tmp_path):
   csv = tmp_path / "long.csv"
-  csv.write_text("time_s,angle_deg\n0,90\n3000,80\n")  # 3e6 physics steps at 1 ms
+  csv.write_text("time_s,angle_deg\n0,90\n6000,80\n")  # 3e6 physics steps at the default 2 ms
   with pytest.raises(InputError) as err:
     gymnasium.make(ENV, reference_csv=str(csv))
   assert err.value.field == "reference_csv" and "2,000,000 physics steps" in str(err.value)

@@ -22,10 +22,15 @@ DEFAULT_SCENARIO = "steps"
 __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECORD_SPEC",
            "CONTROL_SPEC", "VELOCITY_BOUND_RAD_S", "MAX_PREVIEW"]
 
-#: The env's default physics step (s) [choice]: RK4 at 1 ms, so that the default env's physics
-#: costs about what MyoSuite's env step does (docs/envs.md gives both speeds and the tracking
-#: error this step costs against the MJCF's 1e-4 s, written by scripts/env_docs.py).
-DEFAULT_TIMESTEP_S = 1e-3
+#: The env's default physics step (s) [choice]: RK4 at 2 ms, MyoSuite's step (its elbow env: 10 x
+#: 2 ms an env step). A physics step costs what MuJoCo's RK4 costs, about 7 us on this machine
+#: whatever the callbacks do, so the step count decides an env step's cost: at 1 ms the default
+#: env was slower than MyoSuite's under random actions with resets (issue 22). What 2 ms costs
+#: in accuracy against the MJCF's 1e-4 s (an open-loop replay's largest angle difference, the
+#: closed loop's RMS error) and both speeds are on docs/envs.md (scripts/env_docs.py). Delays
+#: round to whole steps (fesmj.sensors.latency_steps): the clinical profile's 31 ms EMD acts
+#: after 32 ms, its 20 ms latency exactly; set ``timestep_s=1e-3`` (or 1e-4) where that matters.
+DEFAULT_TIMESTEP_S = 2e-3
 #: One env step with the ideal stimulator (s) [choice]: 20 ms, a 50 Hz stimulation rate within
 #: the 20-50 Hz of FES practice (REALISM.md section 1) and MyoSuite's env step (10 x 2 ms).
 #: With a device, one env step is one of its pulses (its period).

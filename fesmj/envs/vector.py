@@ -8,7 +8,7 @@ Per env step, each sub-env's delivery stage writes its muscles' inputs for every
 the period (:func:`fesmj.envs.kernel.segment_inputs`, the single env's function, called for
 every sub-env in one compiled call on rows of stacked arrays), one
 ``Batch.rollout`` steps all sub-envs whose period has that many physics steps (a device's pulses
-are 33 or 34 steps of 1 ms apart at 30 Hz: at most two calls) and records their states, and each
+are 16 or 17 steps of 2 ms apart at 30 Hz: at most two calls) and records their states, and each
 sub-env's sensor, reward and observation follow (:func:`fesmj.envs.kernel.segment_sense`). MuJoCo
 guarantees the batch is bit-identical to one ``MjData`` per simulation at any thread count, and
 the delivery and sensor stages are the single env's, so sub-env i equals a single env reset with
