@@ -8,7 +8,9 @@ was recorded, like the others, on the code before the restructuring (commit c99b
 results are the reference); ``--check`` (the default) recomputes and compares, exiting 1 on any
 difference. ``tests/test_golden.py`` runs the same check per case.
 
-The digests hold bit for bit only on the versions they were recorded or verified with. Beside
+The digests hold bit for bit only on the versions they were recorded or verified with, under the
+OpenBLAS kernel they were recorded under (:data:`RECORDED_BLAS_CORE`; ``OPENBLAS_CORETYPE``
+chooses it, on any x86-64 CPU with AVX2). Beside
 them, each case's numbers (every number of its metrics JSON, every numeric cell of a sweep's
 ``runs.csv``, without wall-clock fields) are stored in ``tests/data/golden_metrics.json``
 (``--write-metrics``), and checked on any versions within :data:`METRICS_RTOL`: the
@@ -194,12 +196,52 @@ def metric_differences(got: dict[str, float], stored: dict[str, float]) -> list[
   return problems
 
 
+#: The OpenBLAS kernel the digests are recorded under, and that ``.ci/run`` asks for with
+#: ``OPENBLAS_CORETYPE`` when it requires them to hold [choice]: Haswell (AVX2), which every
+#: x86-64 CPU of the last decade runs, so that the check is portable across CI machines. The
+#: gait's and compare's last bits move with the kernel (issue 28), the steps' do not.
+RECORDED_BLAS_CORE = "Haswell"
+
+
+def blas_core() -> str:
+  """The kernel the loaded OpenBLAS libraries (numpy's and scipy's wheels bundle their own)
+  chose for this CPU, or that ``OPENBLAS_CORETYPE`` forced: their ``*get_corename*`` answer,
+  several joined by ``+`` if they differ; ``"unknown"`` where it cannot be read (not Linux, or
+  a BLAS other than OpenBLAS)."""
+  import ctypes
+
+  import numpy  # noqa: F401 - loads numpy's OpenBLAS
+  import scipy.linalg  # noqa: F401 - loads scipy's
+  try:
+    with open("/proc/self/maps") as maps:
+      paths = sorted({line.split()[-1] for line in maps if "openblas" in line.lower()
+                      and line.split()[-1].startswith("/")})
+  except OSError:
+    return "unknown"
+  cores = set()
+  for path in paths:
+    try:
+      lib = ctypes.CDLL(path)
+    except OSError:
+      continue
+    for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename",
+                   "openblas_get_corename64_", "openblas_get_corename"):
+      function = getattr(lib, symbol, None)
+      if function is not None:
+        function.restype = ctypes.c_char_p
+        cores.add(function().decode())
+        break
+  return "+".join(sorted(cores)) or "unknown"
+
+
 def current_versions() -> dict[str, str]:
-  """Versions the digests depend on (bitwise results may change with any of them)."""
+  """What the digests depend on (bitwise results may change with any of them): the versions,
+  and the OpenBLAS kernel (:func:`blas_core`)."""
   import mujoco
   import numpy
   import scipy
-  return dict(mujoco=mujoco.__version__, numpy=numpy.__version__, scipy=scipy.__version__)
+  return dict(mujoco=mujoco.__version__, numpy=numpy.__version__, scipy=scipy.__version__,
+              openblas_core=blas_core())
 
 
 def main(argv: list[str] | None = None) -> int:

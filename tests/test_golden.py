@@ -6,11 +6,13 @@ test reruns each case (``fesmj run`` on both backends and every controller, ``fe
 every scenario, ``fesmj sweep`` with a seed, a ``fesmj render`` still) and compares the CSV,
 metrics and image digests.
 
-The digests hold only on the versions they were recorded or verified with; on others the digest
-check skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned
-versions of ``.ci/constraints.txt``), which makes a version mismatch or a missing OpenGL a
-failure. The same run is then held to the version-tolerant golden (``golden_metrics.json``:
-every number of the case's metrics within ``METRICS_RTOL``), which never skips.
+The digests hold only on the versions they were recorded or verified with, under the OpenBLAS
+kernel they were recorded under (``golden.RECORDED_BLAS_CORE``); on others the digest check
+skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned versions
+of ``.ci/constraints.txt``, with ``OPENBLAS_CORETYPE`` asking for that kernel), which makes a
+version or kernel mismatch or a missing OpenGL a failure. The same run is then held to the
+version-tolerant golden (``golden_metrics.json``: every number of the case's metrics within
+``METRICS_RTOL``), which never skips.
 """
 
 import importlib.util
@@ -68,5 +70,17 @@ def test_outputs_match_recorded_digests(case):
   assert golden.metric_differences(numbers, STORED_NUMBERS[case]) == []
   versions = golden.verified_versions(STORED)
   if golden.current_versions() not in versions:
-    _skip_or_fail(f"digests hold for {versions}, this is {golden.current_versions()}")
+    _skip_or_fail(f"digests hold for {versions} (OpenBLAS's kernel: OPENBLAS_CORETYPE="
+                  f"{golden.RECORDED_BLAS_CORE}), this is {golden.current_versions()}")
   assert digests == STORED[case]
+
+
+def test_the_digests_name_the_blas_kernel_they_hold_under_and_it_is_read():
+  """The kernel is part of the conditions (gait's last bits move with it), and this process's
+  kernel is read (OpenBLAS answers on Linux, where CI runs)."""
+  for versions in golden.verified_versions(STORED):
+    assert versions["openblas_core"] == golden.RECORDED_BLAS_CORE, versions
+  core = golden.blas_core()
+  assert core != "unknown" and core == golden.current_versions()["openblas_core"]
+  if os.environ.get("OPENBLAS_CORETYPE", "").lower() == golden.RECORDED_BLAS_CORE.lower():
+    assert core == golden.RECORDED_BLAS_CORE, core  # asked for (as .ci/run does): what runs
