@@ -204,7 +204,7 @@ RECORDED_BLAS_CORE = "Haswell"
 
 
 def blas_core() -> str:
-  """The kernel the loaded OpenBLAS libraries (numpy's and scipy's wheels bundle their own)
+  """The kernel the loaded scipy-openblas libraries (numpy's and scipy's wheels bundle one each)
   chose for this CPU, or that ``OPENBLAS_CORETYPE`` forced: their ``*get_corename*`` answer,
   several joined by ``+`` if they differ; ``"unknown"`` where it cannot be read (not Linux, or
   a BLAS other than OpenBLAS)."""
@@ -214,7 +214,9 @@ def blas_core() -> str:
   import scipy.linalg  # noqa: F401 - loads scipy's
   try:
     with open("/proc/self/maps") as maps:
-      paths = sorted({line.split()[-1] for line in maps if "openblas" in line.lower()
+      # numpy's and scipy's wheels bundle scipy-openblas; CasADi's own OpenBLAS (IPOPT's,
+      # built for one core type) computes none of the digests' cases.
+      paths = sorted({line.split()[-1] for line in maps if "scipy_openblas" in line.lower()
                       and line.split()[-1].startswith("/")})
   except OSError:
     return "unknown"

@@ -299,10 +299,13 @@ def test_record_replaces_a_recording_it_wrote(capsys, tmp_path, monkeypatch):
   target = tmp_path / "rec.csv"
   assert main(["record", "emd", str(target)]) == 0
   first = target.read_bytes()
-  assert b"# command=fesmj record " in first
+  # The command it was given (not the interpreter's sys.argv: here pytest's)
+  command = f"# command=fesmj record emd {target}\n".encode()
+  assert command in first
   assert main(["record", "emd", str(target), "--seed", "3"]) == 0  # its own file: replaced
   capsys.readouterr()
-  assert target.read_bytes() == first.replace(b"0.002,0,0,300,0.3\n", b"0.002,0,0,300,3.3\n")
+  assert target.read_bytes() == first.replace(b"0.002,0,0,300,0.3\n", b"0.002,0,0,300,3.3\n"
+                                              ).replace(command, command[:-1] + b" --seed 3\n")
 
 
 def test_a_new_result_replaces_the_old_only_once_complete(tmp_path):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import sys
 
-from fesmj.cli.options import (add_overrides, claimed, positive_float, report_result,
+from fesmj.cli.options import (add_overrides, claimed, command_of, positive_float, report_result,
                                restore_interrupt_handler)
 from fesmj.errors import InputError
 
@@ -89,7 +89,7 @@ def run(args) -> int:
       finally:
         stop.restore()  # the writers clean up after a KeyboardInterrupt of their own
       return report_result(args, ident.as_json(), lambda: _summary(ident),
-                           lambda: _write(args.out, ident))
+                           lambda: _write(args.out, ident, command_of(args)))
   except _Stopped as err:
     import signal
     name = signal.Signals(err.signum).name
@@ -149,12 +149,11 @@ def _summary(ident) -> None:
     print(f"  warning: {w}")
 
 
-def _write(out, ident):
+def _write(out, ident, command):
   from fesmj.identify.report import figure_png, preset_content
   from fesmj.outputs.files import versions
   from fesmj.outputs.folder import write_result
   restore_interrupt_handler()
-  command = ["fesmj", "identify", *sys.argv[2:]]
   preset = json.dumps(preset_content(ident, command), indent=2).encode()
   report = dict(command=command, **ident.as_json(), versions=versions())
   png = figure_png(ident)

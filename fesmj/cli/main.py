@@ -108,8 +108,8 @@ def _by_interrupt(err: BaseException | None) -> bool:
 
 def _dispatch(args, argv: Sequence[str] | None) -> int:
   try:
-    if args.command == "render":
-      args.argv = list(argv if argv is not None else sys.argv[1:])
+    # What each verb's records note as its command (fesmj.cli.options.command_of).
+    args.argv = list(argv if argv is not None else sys.argv[1:])
     return VERBS[args.command].run(args)
   except InputError as err:
     print(f"fesmj: error: {err}", file=sys.stderr)

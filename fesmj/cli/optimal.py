@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from fesmj.cli.options import (add_length_options, add_loop_options, add_overrides, claimed,
-                               int_arg, loop_overrides, report_result)
+                               command_of, int_arg, loop_overrides, report_result)
 from fesmj.errors import InputError
 
 __all__ = ["add_parser", "run"]
@@ -73,7 +73,7 @@ def run(args) -> int:
                                                   integrator=args.integrator),
                              profile=args.profile, seed=args.seed)
     result = optimal_run(config, options, smoothing,
-                         command=["fesmj", "optimal", *sys.argv[2:]])
+                         command=command_of(args))
     run = result.run
     ending.writing()  # a signal now stops the writers, which remove what they staged
     return _unless_unconverged(report_result(

@@ -11,7 +11,7 @@ import argparse
 import json
 import sys
 
-__all__ = ["Parser", "positive_float", "int_arg", "float_arg", "claimed", "report_result",
+__all__ = ["Parser", "command_of", "positive_float", "int_arg", "float_arg", "claimed", "report_result",
            "restore_interrupt_handler", "detach_stdout", "add_overrides", "add_length_options",
            "add_loop_options", "loop_overrides"]
 
@@ -20,6 +20,13 @@ class Parser(argparse.ArgumentParser):
 
   def error(self, message: str):  # noqa: D401 - argparse API
     self.exit(2, f"fesmj: error: {message} (see: {self.prog} --help)\n")
+
+
+def command_of(args) -> list[str]:
+  """The command line a verb was given, as a record of it writes it (``fesmj VERB ARG ...``):
+  the arguments :func:`fesmj.cli.main` parsed (``args.argv``), not the interpreter's
+  ``sys.argv``, which is another program's when fesmj runs inside one (a test, a notebook)."""
+  return ["fesmj", *args.argv]
 
 
 def positive_float(name: str):

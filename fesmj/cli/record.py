@@ -7,9 +7,8 @@ resolves names), through their public names.
 
 from __future__ import annotations
 
-import sys
 
-from fesmj.cli.options import add_overrides, float_arg, int_arg, positive_float
+from fesmj.cli.options import add_overrides, command_of, float_arg, int_arg, positive_float
 
 __all__ = ["add_parser", "run"]
 
@@ -63,7 +62,7 @@ def run(args) -> int:
   config = RunConfig.parse(overrides, preset=args.preset, seed=args.seed,
                            solver=SolverOptions(backend=args.backend,
                                                 timestep_s=args.timestep_s))
-  header = {"command": " ".join(["fesmj", "record", *sys.argv[2:]]),
+  header = {"command": " ".join(command_of(args)),
             "preset": args.preset or "paper",
             **{f"set.{k}": v for k, v in settings.items()}}
   recording = make_recording(args.protocol, config, backend=args.backend,

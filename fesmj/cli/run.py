@@ -9,7 +9,8 @@ from __future__ import annotations
 import sys
 
 from fesmj.cli.options import (add_length_options, add_loop_options, add_overrides, claimed,
-                               loop_overrides, report_result, restore_interrupt_handler)
+                               command_of, loop_overrides, report_result,
+                               restore_interrupt_handler)
 from fesmj.cli.render import frame_progress, gl_fallback, gl_fallback_possible_or_raise
 from fesmj.errors import FesmjError, GLUnavailable, InputError, SimulationError
 
@@ -104,7 +105,7 @@ def _run_into(args, overrides, ending) -> int:
       ending.writing()
       restore_interrupt_handler()
       try:
-        written = write_failure(err, args.out, ["fesmj", "run", *sys.argv[2:]])
+        written = write_failure(err, args.out, command_of(args))
         print(f"fesmj: kept the partial run in {', '.join(str(p) for p in written)}",
               file=sys.stderr)
       except FesmjError as write_err:  # e.g. a full disk: say so, and still report the failure

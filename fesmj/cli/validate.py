@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import json
 
-from fesmj.cli.options import add_overrides, claimed, report_result
+from fesmj.cli.options import add_overrides, claimed, command_of, report_result
 
 __all__ = ["add_parser", "run"]
 
@@ -61,22 +61,21 @@ def run(args) -> int:
         held = (f"published {c.published:.4g} +- {c.tolerance:.3g}" if c.published is not None
                 else f"within ({c.bounds[0]:.4g}, {c.bounds[1]:.4g}], no published figure")
         print(f"  {mark} {c.name}: model {c.model:.4g} {c.unit}, {held}")
-    report_result(args, report, summary, lambda: _write(args.out, report, results, args.preset))
+    report_result(args, report, summary, lambda: _write(args.out, report, results, args.preset,
+                                                             command_of(args)))
   # Exit 1 when a check is outside its tolerance (the report is printed and written first).
   return 0 if all(c.ok for c in checks) else 1
 
 
-def _write(out, report, results, preset):
+def _write(out, report, results, preset, command):
   """validation.json and the figures (model overlaid on the published figures)."""
   import io
 
   from matplotlib.figure import Figure
 
   from fesmj.outputs.folder import write_result
-  import sys
-
   from fesmj.outputs.files import versions
-  record = dict(command=["fesmj", "validate", *sys.argv[2:]], preset=preset, checks=report,
+  record = dict(command=command, preset=preset, checks=report,
                 versions=versions())
   files = [("validation.json", lambda f: f.write(json.dumps(record, indent=2).encode()))]
   for name, (checks, trace) in results.items():
