@@ -19,7 +19,7 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 import fesmj.envs  # noqa: E402 - registers fesmj/KneeFES-v0
-from fesmj.envs.options import EnvOptions  # noqa: E402
+from fesmj.envs.options import DEFAULT_TIMESTEP_S, EnvOptions  # noqa: E402
 from fesmj.envs.task import KneeTask  # noqa: E402
 from fesmj.errors import InputError  # noqa: E402
 from fesmj.plant.callback_state import installed_callbacks  # noqa: E402
@@ -558,8 +558,9 @@ def test_env_bench_reports_steps_per_second_and_overhead():
     row = rows[name]
     assert row["env_steps_per_s"] > 0 and row["ratio_to_plain"] > 0
     assert row["env_steps_timed"] == steps and row["resets_timed"] == (name != "single_no_reset")
-    # every episode ran to its time limit under random actions: 12 s of 1 ms physics steps
-    assert row["physics_steps_per_env_step"] * steps == pytest.approx(12000, rel=1e-12)
+    # every episode ran to its time limit under random actions: 12 s of the default 2 ms steps
+    assert row["physics_steps_per_env_step"] * steps == pytest.approx(6000, rel=1e-12)
+    assert row["timestep_s"] == DEFAULT_TIMESTEP_S == 2e-3
   assert rows["vector_2_threads"]["num_envs"] == 2
 
 
