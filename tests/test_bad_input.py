@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from cli_errors import one_error_line
 from scipy.interpolate import CubicSpline
 
 import fesmj
@@ -25,13 +27,8 @@ QUICK_RUN = ["run", "steps", "--controller", "pid", "--backend", "analytic", "--
 
 
 def _one_error_line(capsys, argv, status=2):
-  """Runs the command line; returns its single stderr line (and checks there is no traceback)."""
-  got = main(argv)
-  captured = capsys.readouterr()
-  lines = captured.err.strip().splitlines()
-  assert got == status and len(lines) == 1, (got, captured.err)
-  assert "Traceback" not in captured.err and "Warning" not in captured.err
-  return lines[0], captured.out
+  """(its single stderr line, its stdout): :func:`cli_errors.one_error_line`."""
+  return one_error_line(capsys, argv, status)
 
 
 def _csv(path, text):

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from cli_errors import one_error_line
+
 import fesmj
 from fesmj.cli import main
 
@@ -22,13 +24,8 @@ QUICK_RUN = ["run", "steps", "--controller", "pid", "--backend", "analytic", "--
 
 
 def _one_error_line(capsys, argv, status=2):
-  """Runs the command line; returns its single stderr line (and checks there is no traceback)."""
-  got = main(argv)
-  captured = capsys.readouterr()
-  lines = captured.err.strip().splitlines()
-  assert got == status and len(lines) == 1, (got, captured.err)
-  assert "Traceback" not in captured.err
-  return lines[0]
+  """Its single stderr line: :func:`cli_errors.one_error_line`."""
+  return one_error_line(capsys, argv, status)[0]
 
 
 def _folder_bytes(folder):

@@ -18,6 +18,7 @@ version-tolerant golden (``golden_metrics.json``: every number of the case's met
 import importlib.util
 import json
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -81,6 +82,8 @@ def test_the_digests_name_the_blas_kernel_they_hold_under_and_it_is_read():
   for versions in golden.verified_versions(STORED):
     assert versions["openblas_core"] == golden.RECORDED_BLAS_CORE, versions
   core = golden.blas_core()
-  assert core != "unknown" and core == golden.current_versions()["openblas_core"]
+  assert core == golden.current_versions()["openblas_core"]
+  if sys.platform.startswith("linux"):  # read from /proc/self/maps: elsewhere "unknown"
+    assert core != "unknown"
   if os.environ.get("OPENBLAS_CORETYPE", "").lower() == golden.RECORDED_BLAS_CORE.lower():
     assert core == golden.RECORDED_BLAS_CORE, core  # asked for (as .ci/run does): what runs

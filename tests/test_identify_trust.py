@@ -15,6 +15,8 @@ import shutil
 import numpy as np
 import pytest
 
+from cli_errors import one_error_line
+
 from fesmj.cli import main
 
 F0, UC = "quadriceps.max_force_n", "stim.contraction_rate_per_s"
@@ -26,14 +28,8 @@ COLUMNS = "time_s,current_q_ma,current_h_ma,pulse_width_us"
 
 
 def _one_error_line(capsys, argv, status=2):
-  """Runs the command line; returns its single stderr line (no traceback, no warning)."""
-  capsys.readouterr()
-  got = main(argv)
-  captured = capsys.readouterr()
-  lines = captured.err.strip().splitlines()
-  assert got == status and len(lines) == 1, (got, captured.err)
-  assert "Traceback" not in captured.err and "Warning" not in captured.err
-  return lines[0]
+  """Its single stderr line: :func:`cli_errors.one_error_line`."""
+  return one_error_line(capsys, argv, status)[0]
 
 
 def _write(path, header, rows, measured="torque_nm"):
