@@ -2,13 +2,15 @@
 
 A controller gets its parameters at construction, offers ``reset()``, and maps (time, measured
 angle and velocity, reference angle and velocity) to a :class:`fesmj.StimulationCommand`; it never
-touches MuJoCo data (STYLE.md principle 6). See :mod:`controllers.base` for the interface and the
+touches MuJoCo data. See :mod:`controllers.base` for the interface and the
 allocation, :mod:`controllers.hosm` for the paper's law, :mod:`controllers.baselines` for the
-others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides.
+others. :func:`make_controller` builds one by name with dotted ``ctrl.*`` overrides; a name is
+fesmj's, an installed package's (entry point group ``fesmj.controllers``) or a user's class as
+``package.module:Class`` (docs/your_controller.md).
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.params`, :mod:`fesmj.records`,
-:mod:`fesmj.stimulator`; :mod:`controllers.nmpc` also :mod:`fesmj.optimal` (casadi, a core
-dependency).
+:mod:`fesmj.stimulator`, :mod:`fesmj.user_code` (a user's controller class); :mod:`controllers.nmpc`
+also :mod:`fesmj.optimal` (casadi, a core dependency).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, P
                                    SuperTwisting, SuperTwistingParams)
 from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
 from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
+from fesmj import user_code
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 from fesmj.records import parse_decimal
@@ -35,7 +38,8 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
            "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "ILCImplicitSMC",
            "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
-           "sliding_variable", "controller_parameter_rows", "controller_keys"]
+           "sliding_variable", "controller_parameter_rows", "controller_keys",
+           "checked_controller_class", "ENTRY_POINT_GROUP"]
 
 CONTROLLERS: dict[str, type[Controller]] = {
     c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC,
@@ -48,11 +52,45 @@ DEFAULT_CONTROLLER = "hosm"
 DEFAULT_PERIOD_S = 1e-4
 
 
+#: The entry-point group an installed package registers its controllers in
+#: (``[project.entry-points."fesmj.controllers"] mylaw = "mypackage.mylaw:MyLaw"``).
+ENTRY_POINT_GROUP = "fesmj.controllers"
+
+
+def _installed(name: str):
+  """The entry point of group :data:`ENTRY_POINT_GROUP` called ``name``, or None."""
+  from importlib.metadata import entry_points
+  return next(iter(entry_points(group=ENTRY_POINT_GROUP, name=name)), None)
+
+
 def _controller_class(name: str) -> type[Controller]:
-  try:
+  """A controller class by name: fesmj's (:data:`CONTROLLERS`), an installed package's (entry
+  point group :data:`ENTRY_POINT_GROUP`), or a user's as ``package.module:Class``."""
+  if name in CONTROLLERS:
     return CONTROLLERS[name]
-  except KeyError:
-    raise InputError("--controller", name, f"one of {', '.join(CONTROLLERS)}") from None
+  entry = None if user_code.is_spec(name) else _installed(name)
+  if entry is None and not user_code.is_spec(name):
+    raise InputError("--controller", name, f"one of {', '.join(CONTROLLERS)}, an installed "
+                     f"controller ({ENTRY_POINT_GROUP} entry point) or package.module:Class")
+  cls = user_code.load_class("--controller", entry.value if entry is not None else name)
+  return checked_controller_class(name, cls)
+
+
+def checked_controller_class(name: str, cls: Any) -> type[Controller]:
+  """``cls`` if it can run as a controller: a :class:`Controller` whose ``params_type`` is a
+  dataclass of gains with defaults (each a ``ctrl.`` key); else an InputError naming ``name``."""
+  if not (isinstance(cls, type) and issubclass(cls, Controller)):
+    raise InputError("--controller", name, "a subclass of controllers.Controller")
+  record = cls.params_type
+  if not dataclasses.is_dataclass(record):
+    raise InputError("--controller", name, "a controller whose params_type is a dataclass of "
+                     "its gains")
+  try:
+    record()
+  except Exception as err:
+    raise InputError("--controller", name, f"a params_type whose defaults are valid "
+                     f"({type(err).__name__}: {err})") from None
+  return cls
 
 
 def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any] | None = None,
@@ -118,7 +156,7 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
                                           tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
-  if getattr(cls, "needs_model", False):  # a model-based law (predictor, NMPC): the loop's model
+  if cls.needs_model:  # a model-based law (predictor, NMPC): the loop's model
     if feedforward is not None:
       raise InputError("ctrl.feedforward", ff_params.feedforward.value,
                        f"none with {name}: its model already previews the reference")
@@ -132,9 +170,9 @@ def _parameter_groups(cls) -> dict[str, type]:
   allocation's unless it sets both currents itself (``uses_allocation = False``: NMPC); the
   feedforward's unless it is model-based (``needs_model``: its model previews the reference)."""
   groups: dict[str, type] = {"law": cls.params_type}
-  if getattr(cls, "uses_allocation", True):
+  if cls.uses_allocation:
     groups["alloc"] = CoContractionParams
-  if not getattr(cls, "needs_model", False):
+  if not cls.needs_model:
     groups["ff"] = FeedforwardParams
   return groups
 

@@ -6,10 +6,10 @@ is called once per control sample with
     (time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
 
 (knee flexion and its rate, measured and desired; MODEL.md section 1 conventions: rad, rad/s,
-flexion positive) and returns a :class:`fesmj.StimulationCommand` (currents in mA, pulse width
-in us). It never touches MuJoCo data (STYLE.md principle 6): the simulation loop samples it every
-``period_s`` (an integer number of physics steps) and holds the command, identically for the MJCF
-model and for the analytic twin.
+flexion positive) and returns a :class:`fesmj.StimulationCommand` (currents in mA, pulse width in
+us). It never touches MuJoCo data (the plant, the controller and the loop stay separate): the
+simulation loop samples it every ``period_s`` (an integer number of physics steps) and holds the
+command, identically for the MJCF model and for the analytic twin.
 
 Every controller here computes one normalised control ``u`` (dimensionless; ``u > 0`` calls for
 extension, i.e. the quadriceps, MODEL.md section 6) and maps it to the two currents with
@@ -91,7 +91,7 @@ class CoContractionParams:
   u_nom: float = quantity(
       1.0, "-", lo=0.0, lo_open=True,
       source="[choice] u_nom of paper eqs. 11-12, the nominal |u| that maps to I_max; "
-             "the paper gives no value (../shared/design/REALISM.md section 5). 1 matches the "
+             "the paper gives no value (docs/paper.md). 1 matches the "
              "HOSM saturation |u| <= 1 of paper eq. 8, so the whole control range maps onto "
              "0..I_max")
   tau1: float = quantity(
@@ -155,8 +155,25 @@ class Controller(abc.ABC):
 
   #: name used by ``fesmj run --controller`` and in result files.
   name: str = ""
-  #: the law's parameter record type.
+  #: the law's parameter record type: a frozen dataclass of gains, each field a ``ctrl.`` key
+  #: with its unit and source (:func:`fesmj.records.quantity`).
   params_type: type = object
+  #: whether the law predicts on a model of the knee: it is then built with ``plant=``,
+  #: ``stim=`` and ``reference=`` (the loop's model, :attr:`fesmj.config.RunConfig.model`), and
+  #: takes no feedforward (its model previews the reference).
+  needs_model: bool = False
+  #: whether the law's u goes through the co-contraction allocation (``ctrl.xi_q`` ...);
+  #: False for a law that sets both currents itself.
+  uses_allocation: bool = True
+
+  def metrics(self) -> dict[str, Any]:
+    """The law's own figures for the run's metrics (e.g. the NMPC's solve times); none here."""
+    return {}
+
+  def compiled_sample(self) -> Any:
+    """The law compiled for the compiled loop (:class:`fesmj.loop.fast.CompiledSample`), or
+    None: the loop then samples this object in Python."""
+    return None
 
   def __init__(self, params: Any, allocation: CoContraction, period_s: float,
                feedforward: Callable[[float], float] | None = None):

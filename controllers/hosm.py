@@ -1,5 +1,5 @@
 """The paper's 2-sliding controller: the prescribed convergence law (MODEL.md section 6), in
-the two readings of ``../shared/design/REALISM.md`` section 5 (``ctrl.form``).
+the two readings argued in docs/paper.md, "Both readings of the paper's law" (``ctrl.form``).
 
 With the sliding variable s = (dTheta_d - dTheta) + lambda (Theta_d - Theta) [paper eq. 3],
 y1 = s and y2 = ds/dt, the printed law (``form=integral``, the default) is [paper eqs. 8, 9, 13]
@@ -28,7 +28,7 @@ Levant's 2-sliding law for a plant of relative degree two in u, s'' = phi + gamm
 what the paper's eqs. 4-7 derive (eq. 7) and what its condition 10 is written for (V_M >
 (Phi + sup|g' g|) / Gamma_m bounds phi against gamma u; Levant 1993, the "algorithm with a
 prescribed law of variation of s" for a relative degree of two). The paper prints eqs. 8 and
-13 with u integrated, and does not say which it ran (REALISM.md section 5); V_M is then the
+13 with u integrated, and does not say which it ran (docs/paper.md); V_M is then the
 magnitude of u (dimensionless) rather than its rate. u is bang-bang in {-V_M, 0, V_M}, so with
 V_M = 1 the driven muscle's current switches between I_max and its antagonist's xi I_max (or
 0 with xi = 0) at the sampling rate.
@@ -66,7 +66,7 @@ class Differentiator(enum.Enum):
 
 
 class HOSMForm(enum.Enum):
-  """Which reading of the paper's law (module docstring, REALISM.md section 5)."""
+  """Which reading of the paper's law (module docstring, docs/paper.md)."""
   INTEGRAL = "integral"  # du/dt = -V_M sign(y2 - g(y1)): eqs. 8 and 13 as printed
   DIRECT = "direct"      # u = -V_M sign(y2 - g(y1)): Levant's law for relative degree 2
 
@@ -91,8 +91,8 @@ class HOSMParams:
       HOSMForm.INTEGRAL,
       "[paper] which reading of the law: 'integral' integrates u (eqs. 8 and 13 as printed); "
       "'direct' applies u = -V_M sign(y2 - g(y1)) to u itself, |u| <= 1 meaning I_max (the "
-      "relative-degree-2 law eqs. 4-7 and condition 10 call for; ../shared/design/REALISM.md "
-      "section 5, docs/MODEL.md section 6). The paper does not say which it ran")
+      "relative-degree-2 law eqs. 4-7 and condition 10 call for; docs/paper.md, "
+      "docs/MODEL.md section 6). The paper does not say which it ran")
   differentiator: Differentiator = enum_quantity(
       Differentiator.FINITE_DIFFERENCE,
       "[paper] y2 by a finite difference of s (section III.B); 'levant' selects Levant's "

@@ -52,7 +52,7 @@ from fesmj.stimulator import RecruitmentShape, StimulationMode, StimulationParam
 from fesmj.loop.simulate import (Acceleration, Adaptive, Backend, FixedStep, KneeState, SimResult,
                                  open_loop, simulate)
 
-__version__ = "0.1.0"
+from fesmj.version import __version__
 
 __all__ = [
     "FesmjError", "GLUnavailable", "InputError", "JointRangeExceeded", "SimulationDiverged",

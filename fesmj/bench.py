@@ -28,13 +28,13 @@ is installed.
 MuJoCo variants run ``mj_step(m, d, nstep=N)`` (the loop in C: what is measured is MuJoCo plus
 the callback); the twin runs a Python loop of N steps.
 
-Interleaving (:func:`interleaved_rounds`): each round, for each integrator in turn, times the
-reference, then every variant followed by the reference again (reference, python, reference,
-compiled, ..., closed_loop, reference); a variant's ratio in a round is its time over the mean
-of the two reference times beside it. The report gives, per variant and integrator, the median
-and the minimum of the per-round ratios, their spread (max / min: how noisy the rounds were,
-after the interleaving) and every round's ratio, and the spread of the reference's own times
-(how noisy the machine was). No timing is asserted in tests.
+Interleaving (:func:`fesmj.timing.interleaved_rounds`): each round, for each integrator in turn,
+times the reference, then every variant followed by the reference again (reference, python,
+reference, compiled, ..., closed_loop, reference); a variant's ratio in a round is its time over the
+mean of the two reference times beside it. The report gives, per variant and integrator, the median
+and the minimum of the per-round ratios, their spread (max / min: how noisy the rounds were, after
+the interleaving) and every round's ratio, and the spread of the reference's own times (how noisy
+the machine was). No timing is asserted in tests.
 
 End to end, the step scenario is timed in the same rounds on both backends, with the compiled
 and with the Python loop, two ways: the loop alone (``SimResult.wall_s``) and the whole
@@ -42,10 +42,10 @@ and with the Python loop, two ways: the loop alone (``SimResult.wall_s``) and th
 samples, the loop and the metrics). The start-up (import, model compilation, loading the cached
 compiled code) is measured once, in a fresh process.
 
-May use: :mod:`fesmj.envs.bench`, :mod:`fesmj.errors`, :mod:`fesmj.layouts`,
+May use: :mod:`fesmj.envs.bench`, :mod:`fesmj.errors`, :mod:`fesmj.timing`, :mod:`fesmj.layouts`,
 :mod:`fesmj.plant.callbacks`,
-:mod:`fesmj.plant.compiled`, :mod:`fesmj.plant.model`, :mod:`fesmj.scenarios.tracking`,
-:mod:`fesmj.stimulator`, :mod:`fesmj.tracking`, :mod:`fesmj.twin`, :mod:`fesmj.loop.records`,
+:mod:`fesmj.plant.compiled`, :mod:`fesmj.plant.model`, :mod:`fesmj.scenarios.closed_loop`,
+:mod:`fesmj.stimulator`, :mod:`fesmj.tracking`, :mod:`fesmj.twin`, :mod:`fesmj.loop.results`,
 mujoco, numpy.
 """
 
@@ -62,8 +62,9 @@ import mujoco
 import numpy as np
 
 from fesmj.plant.model import load_plant, model_path
+from fesmj.timing import Measurement, interleaved_rounds
 
-__all__ = ["reference_model", "run_bench", "interleaved_rounds", "BENCH_INTEGRATORS"]
+__all__ = ["reference_model", "run_bench", "BENCH_INTEGRATORS"]
 
 BENCH_INTEGRATORS = ("Euler", "implicitfast", "implicit", "RK4")
 #: Bounds of ``--steps`` and ``--rounds`` (a measurement of 1e7 RK4 steps takes about a
@@ -148,7 +149,7 @@ def _variants(integrator: str, n: int) -> dict[str, Any]:
   else:
     def step(x, u):
       return kernel.semi_implicit_euler_step(x, u[0], u[1], u[2], u[3], h, packed, True)
-  from fesmj.loop.records import KneeState
+  from fesmj.loop.results import KneeState
   state = {"x": tuple(KneeState().as_vector())}  # rest, rested (fesmj.layouts.STATE_NAMES)
   inputs = (u_c, 0.3, -15.0, 0.0)
 
@@ -182,7 +183,7 @@ def _startup_s() -> float:
 
 def _scenario_steps() -> int:
   """Physics steps of the paper's step scenario at the MJCF's step."""
-  from fesmj.scenarios.tracking import get_scenario
+  from fesmj.scenarios.closed_loop import get_scenario
   return round(get_scenario("steps").duration_s / load_plant("paper").timestep_s)
 
 
@@ -202,9 +203,10 @@ def _scenario_run(*, backend: str = "mujoco", integrator: str | None = None, fas
 
 
 class _ScenarioTimer:
-  """A measurement (for :func:`interleaved_rounds`) of one step-scenario configuration: each
-  call runs it once and returns the loop's microseconds per physics step, and keeps the loop's
-  and the whole call's wall times of every run in ``loop_s`` and ``whole_run_s``."""
+  """A measurement (for :func:`fesmj.timing.interleaved_rounds`) of one step-scenario
+  configuration: each call runs it once and returns the loop's microseconds per physics step,
+  and keeps the loop's and the whole call's wall times of every run in ``loop_s`` and
+  ``whole_run_s``."""
 
   def __init__(self, **options):
     self.options = options
@@ -219,49 +221,6 @@ class _ScenarioTimer:
     self.loop_s.append(loop_s)
     self.whole_run_s.append(whole_s)
     return loop_s / steps * 1e6
-
-
-Measurement = Callable[[], float]
-
-
-def interleaved_rounds(groups: dict[str, tuple[Measurement | None, dict[str, Measurement]]],
-                       rounds: int) -> dict[str, dict[str, Any]]:
-  """Runs ``rounds`` rounds; in each, every group in turn measures its reference, then each
-  variant followed by the reference again: ``ref, v1, ref, v2, ..., vk, ref``.
-
-  Args:
-    groups: name -> (reference, {variant name: measurement}); a measurement returns a time
-      (any unit, the same for the reference and its variants). A group without a reference
-      (None) only measures its variants, in the same turn of the round.
-    rounds: >= 1.
-
-  Returns:
-    name -> ``{"reference": [every reference time, in order], "times": {variant: [one per
-    round]}, "ratios": {variant: [one per round]}}``; a variant's ratio in a round is its time
-    over the mean of the two reference times measured just before and just after it, so that
-    a machine that speeds up or slows down, between rounds or within one, moves both sides of
-    the ratio alike. Groups without a reference have no ratios.
-  """
-  out: dict[str, dict[str, Any]] = {
-      name: {"reference": [], "times": {v: [] for v in variants},
-             "ratios": {v: [] for v in variants} if reference is not None else {}}
-      for name, (reference, variants) in groups.items()}
-  for _ in range(rounds):
-    for name, (reference, variants) in groups.items():
-      record = out[name]
-      before = None
-      if reference is not None:
-        before = reference()
-        record["reference"].append(before)
-      for variant, measure in variants.items():
-        time_taken = measure()
-        record["times"][variant].append(time_taken)
-        if reference is not None:
-          after = reference()
-          record["reference"].append(after)
-          record["ratios"][variant].append(time_taken / (0.5 * (before + after)))
-          before = after
-  return out
 
 
 VARIANTS = ("python", "compiled", "analytic")

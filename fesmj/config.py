@@ -20,8 +20,8 @@ inverse-model feedforward, then works on the plant's parameters with those chang
 patient whose parameters were identified, not known.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
-:mod:`fesmj.sensors`, :mod:`fesmj.profiles`, :mod:`fesmj.presets`, :mod:`fesmj.loop.records`
-(the step cap).
+:mod:`fesmj.sensors`, :mod:`fesmj.profiles`, :mod:`fesmj.presets`, :mod:`fesmj.loop.results`
+(the step cap), :mod:`fesmj.user_code` (a user's controller file and its digest).
 """
 
 from __future__ import annotations
@@ -29,6 +29,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
+from fesmj import user_code
+from fesmj.version import check_written_by
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 
@@ -84,11 +86,15 @@ def _pairs(mapping: Mapping[str, Any] | None,
 
 @dataclasses.dataclass(frozen=True)
 class ControllerSpec:
-  """A controller by name (:data:`controllers.CONTROLLERS`) and its ``ctrl.*`` settings (keys
-  without the prefix, values as given); the registry builds it for a scenario."""
+  """A controller by name (:data:`controllers.CONTROLLERS`, an installed one, or a user's
+  ``package.module:Class``) and its ``ctrl.*`` settings (keys without the prefix, values as
+  given); the registry builds it for a scenario. A user's class is recorded with its source
+  file (an absolute path) and that file's sha256 when the run was configured."""
 
   name: str = "hosm"
   overrides: tuple[tuple[str, str], ...] = ()
+  source_file: str | None = None
+  source_sha256: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,7 +197,9 @@ class RunConfig:
                          else err.field, err.value, err.allowed) from None
     return cls(preset=preset, plant=plant,
                stimulation=StimulationParams().with_overrides(stim_over),
-               controller=ControllerSpec(controller, _pairs(ctrl_over)),
+               controller=ControllerSpec(controller, _pairs(ctrl_over),
+                                         *(user_code.source_of("--controller", controller)
+                                           if user_code.is_spec(controller) else (None, None))),
                scenario=ScenarioSpec(scenario, _pairs(scen_over), reference_csv, duration_s,
                                      digest),
                solver=solver, overrides=_pairs(overrides),
@@ -222,7 +230,10 @@ class RunConfig:
     from fesmj.records import plain
     return dict(preset=self.preset, plant=plain(self.plant), stimulation=plain(self.stimulation),
                 controller=dict(name=self.controller.name,
-                                overrides=dict(self.controller.overrides)),
+                                overrides=dict(self.controller.overrides),
+                                **({} if self.controller.source_file is None else dict(
+                                    source_file=self.controller.source_file,
+                                    source_sha256=self.controller.source_sha256))),
                 scenario=dict(name=self.scenario.name, overrides=dict(self.scenario.overrides),
                               reference_csv=self.scenario.reference_csv,
                               duration_s=self.scenario.duration_s,
@@ -245,7 +256,13 @@ class RunConfig:
     from fesmj.stimulator import StimulationParams
     _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model"))
     ctrl, scen = data["controller"], data["scenario"]
-    _check_keys(ctrl, "run.controller", ("name", "overrides"))
+    _check_keys(ctrl, "run.controller", ("name", "overrides"), ("source_file", "source_sha256"))
+    if ("source_file" in ctrl) != ("source_sha256" in ctrl):
+      raise InputError("config.json run.controller", "one of source_file and source_sha256",
+                       "both or none")
+    if "source_file" in ctrl:
+      user_code.check_unchanged("config.json run.controller", ctrl["name"],
+                                ctrl["source_file"], ctrl["source_sha256"])
     _check_keys(scen, "run.scenario", ("name", "overrides", "reference_csv", "duration_s",
                                        "reference_sha256"))
     _check_keys(data["solver"], "run.solver", tuple(f.name for f in
@@ -269,7 +286,8 @@ class RunConfig:
                  stimulation=from_plain(StimulationParams(), data["stimulation"], complete=True,
                                         where="config.json run.stimulation"),
                  controller=ControllerSpec(ctrl["name"], _pairs(ctrl["overrides"],
-                                                                "run.controller.overrides")),
+                                                                "run.controller.overrides"),
+                                           ctrl.get("source_file"), ctrl.get("source_sha256")),
                  scenario=ScenarioSpec(scen["name"], _pairs(scen["overrides"],
                                                             "run.scenario.overrides"),
                                        scen["reference_csv"], scen["duration_s"],
@@ -313,7 +331,7 @@ def _check_keys(data: Any, where: str, required: tuple[str, ...],
 def _check_record_every(value: Any) -> None:
   """``record_every`` of a read-back record: a whole number of steps, at most the most steps one
   run takes (a larger one keeps nothing but the first and the last state)."""
-  from fesmj.loop.records import MAX_PHYSICS_STEPS
+  from fesmj.loop.results import MAX_PHYSICS_STEPS
   if not (isinstance(value, int) and not isinstance(value, bool)
           and 1 <= value <= MAX_PHYSICS_STEPS):
     raise InputError("config.json run.solver.record_every", value,
@@ -349,31 +367,8 @@ def read_config_json(path: str) -> "RunConfig":
             else f"{' '.join(rerun.split()[:2])}'s, not fesmj run's")
     raise InputError("--config", path, f"the config.json of a fesmj run: this one is {what}; "
                      f"rerun it with: {rerun}")
-  _check_version(data.get("versions"), path)
+  check_written_by(data.get("versions"), f"{path} versions.fesmj", "config.json")
   return RunConfig.from_json(data["run"])
-
-
-def _check_version(versions: Any, path: str) -> None:
-  """Refuses a config.json that names no fesmj version, or a newer one than this."""
-  import re
-
-  import fesmj
-  written = versions.get("fesmj") if isinstance(versions, Mapping) else None
-
-  def number(text):
-    match = re.fullmatch(r"([0-9]+(?:\.[0-9]+)*)(?:[.+-]?[A-Za-z].*)?", text)
-    return tuple(int(p) for p in match.group(1).split(".")) if match else None
-
-  parsed = number(written) if isinstance(written, str) else None
-  if parsed is None:
-    raise InputError(f"{path} versions.fesmj", written, "the version of fesmj that wrote it, "
-                     "such as 0.1.0 (fesmj run --out records it)")
-  ours = number(fesmj.__version__)
-  width = max(len(parsed), len(ours))
-  if parsed + (0,) * (width - len(parsed)) > ours + (0,) * (width - len(ours)):
-    raise InputError(f"{path} versions.fesmj", written, f"a config.json of fesmj "
-                     f"{fesmj.__version__} or earlier, this fesmj's (a newer one may record what "
-                     f"this one would not rerun as it ran: rerun it with fesmj {written})")
 
 
 #: The key under which :func:`_preset_settings` hands back a preset file's base preset.

@@ -67,8 +67,8 @@ def versions() -> dict[str, str]:
   import numba
   import numpy
 
-  import fesmj
-  return dict(fesmj=fesmj.__version__, numba=numba.__version__, llvmlite=llvmlite.__version__,
+  from fesmj.version import __version__
+  return dict(fesmj=__version__, numba=numba.__version__, llvmlite=llvmlite.__version__,
               numpy=numpy.__version__, mujoco=mujoco.__version__,
               python=sys.version.split()[0], implementation=sys.implementation.name,
               machine=platform.machine())

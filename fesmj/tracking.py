@@ -6,7 +6,7 @@ This and the command line are the only parts of fesmj that import :mod:`controll
 controller up by name); the loop (:mod:`fesmj.loop`) takes controller objects. The plant
 (:mod:`fesmj.plant`), the controller and the loop stay separate: :class:`fesmj.loop.closed_loop.
 ClosedLoop` turns a controller and a reference into the loop's command source. Scenarios are in
-:mod:`fesmj.scenarios.tracking`, metrics in :mod:`fesmj.metrics`.
+:mod:`fesmj.scenarios.closed_loop`, metrics in :mod:`fesmj.metrics`.
 
 May use: :mod:`controllers`, :mod:`fesmj.config`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.scenarios`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.outputs`, numpy.
@@ -32,7 +32,7 @@ from fesmj.metrics import tracking_metrics
 from fesmj.outputs.progress import Progress
 from fesmj.plant.model import Plant, check_rest_in_joint_range
 from fesmj.scenarios.references import TabulatedReference
-from fesmj.scenarios.tracking import DEFAULT_SCENARIO, GAIT_KEYS, TrackingScenario, get_scenario
+from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, GAIT_KEYS, TrackingScenario, get_scenario
 from fesmj.stimulator import StimulationParams
 
 __all__ = ["TrackingRun", "PreparedRun", "run_tracking", "run_config_tracking",
@@ -157,8 +157,7 @@ def run_config_tracking(config: RunConfig, *, progress: bool = False,
   metrics = dict(scenario=scen.name, controller=controller, backend=sim.backend, preset=preset,
                  duration_s=float(t[-1]), **metrics, mujoco_warnings=sim.mujoco_warnings,
                  wall_s=sim.wall_s, **loop_metrics(config, sim))
-  if hasattr(ctrl, "metrics"):  # a controller's own figures (the NMPC's solve times)
-    metrics.update(ctrl.metrics())
+  metrics.update(ctrl.metrics())  # a controller's own figures (the NMPC's solve times)
   saved = dict(_run_config(scen, controller, ctrl, sim, preset, dict(config.overrides), plant,
                            stim, config.scenario.duration_s, config), run=config.to_json())
   return TrackingRun(scenario=scen, controller=controller, backend=sim.backend, preset=preset,
@@ -238,7 +237,7 @@ def prepare_run(config: RunConfig) -> PreparedRun:
   if config.model is not None and not uses_plant_model(ctrl):
     key, value = config.model_setting()
     with_model = ", ".join(n for n, c in controllers.CONTROLLERS.items()
-                           if getattr(c, "needs_model", False))
+                           if c.needs_model)
     raise InputError(key, value, f"no model.* setting with {controller}: it has no model of the "
                      f"knee (model.* is for {with_model}, or ctrl.feedforward=inverse_model)")
   control_steps = (None if on_pulses else
@@ -264,8 +263,7 @@ def _check_reference_unchanged(path: str, sha256: str) -> None:
 def uses_plant_model(ctrl: controllers.Controller) -> bool:
   """Whether a controller works on a model of the knee (a twin, an inverse model): what
   ``model.*`` settings change."""
-  return bool(getattr(type(ctrl), "needs_model", False)
-              or getattr(ctrl, "feedforward", None) is not None)
+  return bool(type(ctrl).needs_model or ctrl.feedforward is not None)
 
 
 def make_run_controller(name: str, ctrl_overrides: Mapping[str, Any], scenario: TrackingScenario,

@@ -42,7 +42,8 @@ SCRIPTS = ROOT / "scripts"
 PAGES = ("README.md", "docs/manual.md", "docs/controllers.md", "docs/parameters.md",
          "docs/validation.md", "docs/paper.md", "docs/speed.md", "docs/loop.md",
          "docs/physiology.md", "docs/fatigue.md", "docs/envs.md", "docs/identification.md",
-         "docs/clinical_control.md", "docs/optimal.md")
+         "docs/clinical_control.md", "docs/optimal.md", "docs/architecture.md", "docs/index.md",
+         "docs/your_controller.md")
 
 #: Which JSON file each script writes (relative to the repository root).
 DATA_FILES = {

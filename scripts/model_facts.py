@@ -154,7 +154,7 @@ def joint_limit() -> dict:
 
 def gait() -> dict:
   from fesmj.scenarios.references import fit_gait, winter_knee_flexion
-  from fesmj.scenarios.tracking import get_scenario
+  from fesmj.scenarios.closed_loop import get_scenario
   fit = fit_gait()
   t, flexion = winter_knee_flexion()
   scen = get_scenario("gait")

@@ -106,7 +106,7 @@ def run_case(name: str) -> dict:
   profile_name = None if profile == "ideal" else profile
   if kind == "optimal":
     from fesmj.config import RunConfig
-    from fesmj.optimal.limit import optimal_run
+    from fesmj.physical_limit import optimal_run
     config = RunConfig.parse({}, preset=None, controller="hosm", scenario=scenario,
                              profile=profile_name)
     result = optimal_run(config, command=["fesmj", "optimal", scenario]

@@ -10,7 +10,7 @@ Writes into OUT:
   and the remedies found (docs/paper.md, the gait study).
 - ``readings_steps.png``, ``readings_onoff.png``, ``readings_gait.png``: Figs. 6-7, 8 and 9
   under both readings of the paper's law (``ctrl.form=integral``, the printed eqs. 8 and 13, and
-  ``ctrl.form=direct``, u = -V_M sign(y2 - g(y1)); ../shared/design/REALISM.md section 5), side
+  ``ctrl.form=direct``, u = -V_M sign(y2 - g(y1)); docs/paper.md), side
   by side, the paper's gains, with the currents and the delivered charge.
 - ``controller_table.md``, ``gait_study.md`` and ``readings_table.md``: the tables printed here.
 - ``results.json``: every run's metrics (the readings' runs also their switching:

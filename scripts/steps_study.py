@@ -112,7 +112,7 @@ def backend_agreement() -> dict:
 def gait_demand() -> dict:
   import fesmj
   from controllers.feedforward import InverseModelFeedforward
-  from fesmj.scenarios.tracking import get_scenario
+  from fesmj.scenarios.closed_loop import get_scenario
   scen = get_scenario("gait")
   ref = scen.reference
   stim = fesmj.StimulationParams()

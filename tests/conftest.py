@@ -1,5 +1,5 @@
 """Shared fixtures. The autouse fixture fails any test that leaves a MuJoCo callback installed
-(MuJoCo's callbacks are process-global; STYLE.md principle 9)."""
+(MuJoCo's callbacks are process-global)."""
 
 import atexit
 import sys

@@ -15,9 +15,9 @@ MODULES = sorted(p for d in ("fesmj", "controllers") for p in (ROOT / d).rglob("
 #: The modules that may resolve a controller by name.
 NAME_RESOLVERS = ("fesmj/cli/", "fesmj/tracking.py")
 MAX_LINES = 400
-#: What every module may use without saying so: the error types, and the package itself for its
-#: version (``fesmj.__version__``). Modules of one subpackage may use each other.
-UNIVERSAL = ("fesmj.errors",)
+#: What every module may use without saying so: the error types and the version. Modules of one
+#: subpackage may use each other.
+UNIVERSAL = ("fesmj.errors", "fesmj.version")
 
 
 def _rel(path: Path) -> str:
@@ -92,3 +92,145 @@ def test_no_module_imports_another_modules_private_names():
         found += [(_rel(path), f"{node.module}.{a.name}") for a in node.names
                   if a.name.startswith("_") and a.name != "__version__"]
   assert found == []
+
+
+# --- layers and circles (issue 23): the import graph, every import counted, those inside
+# functions too ------------------------------------------------------------------------------
+
+#: From the bottom: (layer, its modules by prefix, what it is). A module imports only from its
+#: own layer or those below. docs/architecture.md lists the same (checked below).
+LAYERS = (
+    ("foundations", ("fesmj.errors", "fesmj.version", "fesmj.records", "fesmj.layouts",
+                     "fesmj.jit", "fesmj.gl", "fesmj.presets", "fesmj.profiles", "fesmj.timing",
+                     "fesmj.user_code"),
+     "errors, the version, parameter records, array layouts, compilation, GL, presets, "
+     "profiles, timing, a user's code by name"),
+    ("parts", ("fesmj.plant", "fesmj.stimulator", "fesmj.sensors", "fesmj.scenarios"),
+     "the knee and its muscles, the stimulator, the sensors, what a run is asked to do"),
+    ("twin", ("fesmj.twin",), "the analytic twin's kernel"),
+    ("loop", ("fesmj.loop",), "the simulation loop on either backend"),
+    ("run records", ("fesmj.metrics", "fesmj.outputs", "fesmj.config"),
+     "metrics, files and folders, the typed run configuration"),
+    ("optimal control", ("fesmj.optimal",), "the solver library of fesmj optimal and nmpc"),
+    ("controllers", ("controllers",), "the control laws"),
+    ("runs", ("fesmj.tracking", "fesmj.compare", "fesmj.physical_limit", "fesmj.validation",
+              "fesmj.render"),
+     "closed-loop runs by name, comparisons, the physical limit, validation, video"),
+    ("studies", ("fesmj.identify", "fesmj.sweep"), "identification, sweeps"),
+    ("environments", ("fesmj.envs",), "the Gymnasium environment"),
+    ("bench", ("fesmj.bench",), "fesmj bench"),
+    ("interfaces", ("fesmj.cli", "fesmj.__main__", "fesmj"), "the command line, the public API"),
+)
+
+
+def _module_name(path: Path) -> str:
+  return _rel(path).removesuffix(".py").removesuffix("/__init__").replace("/", ".")
+
+
+NAMES = {_module_name(p): p for p in MODULES}
+
+
+def _target(name: str) -> str | None:
+  """The module of fesmj or controllers an imported name lives in (its longest module prefix)."""
+  parts = name.split(".")
+  for k in range(len(parts), 0, -1):
+    if ".".join(parts[:k]) in NAMES:
+      return ".".join(parts[:k])
+  return None
+
+
+def _import_edges() -> dict[str, set[str]]:
+  """module -> the modules of fesmj and controllers it imports, wherever the import stands.
+  ``from P import M`` of a submodule M is an import of P.M; a package's own ``__init__`` run
+  by Python on the way to a submodule is not counted (the package root is the API's facade)."""
+  edges = {}
+  for name, path in NAMES.items():
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+      if isinstance(node, ast.Import):
+        found.update(_target(a.name) for a in node.names)
+      elif isinstance(node, ast.ImportFrom):
+        module = node.module or ""
+        if node.level:
+          base = name.split(".")[: len(name.split(".")) - node.level + (path.name == "__init__.py")]
+          module = ".".join(base + ([module] if module else []))
+        for a in node.names:
+          full = f"{module}.{a.name}"
+          found.add(_target(full) if full in NAMES else _target(module))
+    edges[name] = {t for t in found if t is not None and t != name}
+  return edges
+
+
+def _layer(name: str) -> int:
+  best, depth = None, -1
+  for index, (_, prefixes, _) in enumerate(LAYERS):
+    for prefix in prefixes:
+      if (name == prefix or name.startswith(prefix + ".")) and len(prefix) > depth:
+        best, depth = index, len(prefix)
+  assert best is not None, f"{name} is in no layer of LAYERS"
+  return best
+
+
+def test_every_module_is_in_a_layer():
+  for name in NAMES:
+    _layer(name)
+
+
+def test_no_import_goes_up_a_layer():
+  upward = [f"{a} ({LAYERS[_layer(a)][0]}) imports {b} ({LAYERS[_layer(b)][0]})"
+            for a, targets in _import_edges().items() for b in sorted(targets)
+            if _layer(b) > _layer(a)]
+  assert upward == []
+
+
+def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
+  """The strongly connected components of more than one module (Tarjan's algorithm)."""
+  index: dict[str, int] = {}
+  low: dict[str, int] = {}
+  stack: list[str] = []
+  on_stack: set[str] = set()
+  found: list[list[str]] = []
+
+  def visit(v: str) -> None:
+    index[v] = low[v] = len(index)
+    stack.append(v)
+    on_stack.add(v)
+    for w in edges.get(v, ()):
+      if w not in index:
+        visit(w)
+        low[v] = min(low[v], low[w])
+      elif w in on_stack:
+        low[v] = min(low[v], index[w])
+    if low[v] == index[v]:
+      component = []
+      while True:
+        w = stack.pop()
+        on_stack.discard(w)
+        component.append(w)
+        if w == v:
+          break
+      if len(component) > 1:
+        found.append(sorted(component))
+
+  for v in sorted(edges):
+    if v not in index:
+      visit(v)
+  return found
+
+
+def test_the_cycle_finder_finds_a_circle_through_three_modules():
+  assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+  assert _cycles({"a": {"b"}, "b": {"c"}, "c": set()}) == []
+
+
+def test_no_import_circle():
+  assert _cycles(_import_edges()) == []
+
+
+def test_the_architecture_page_lists_the_layers():
+  text = (ROOT / "docs" / "architecture.md").read_text()
+  block = text[text.index("<!-- layers: tests/test_architecture.py -->"):
+               text.index("<!-- end layers -->")]
+  listed = re.findall(r"^- \*\*(.+?)\*\*: (.+?)\. Modules: (.+)$", block, flags=re.M)
+  assert listed == [(name, what, ", ".join(f"`{p}`" for p in prefixes))
+                    for name, prefixes, what in LAYERS]

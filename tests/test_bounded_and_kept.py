@@ -405,7 +405,7 @@ def test_sigterm_while_optimal_computes_leaves_no_folder_it_made(tmp_path):
   pytest.importorskip("casadi")
   out = tmp_path / "opt"
   status, err = _stopped(tmp_path, ["optimal", "--out", str(out)],
-                         ("fesmj.optimal.limit", "optimal_run"), signal.SIGTERM)
+                         ("fesmj.physical_limit", "optimal_run"), signal.SIGTERM)
   assert status == 143 and err.strip().splitlines() == [
       f"fesmj: interrupted (SIGTERM); nothing written, {out} is as it was"], err
   assert not out.exists()

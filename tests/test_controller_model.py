@@ -58,7 +58,7 @@ def test_model_settings_are_refused_for_a_controller_without_a_model():
 
 
 def test_the_physical_limit_refuses_a_controller_model():
-  from fesmj.optimal.limit import optimal_run
+  from fesmj.physical_limit import optimal_run
   config = RunConfig.parse({"model.quadriceps.max_force_n": "300"}, **GAIT)
   with pytest.raises(InputError, match=r"model\.quadriceps\.max_force_n.*fesmj optimal"):
     optimal_run(config)

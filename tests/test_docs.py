@@ -48,7 +48,6 @@ NOT_RESULTS = {
         "the 90 to 50 degree step",             # the picture's alt text: the scenario's steps
         "the step experiment on 32",            # the quick start's input (--n 32)
         "Fourier fit below 6 Hz",               # Winter's recommended cut-off [choice, source]
-        "condition 10",                         # the paper's finite-time condition
     ],
     "docs/manual.md": [
         "prints each estimate with its 95 % interval",  # fesmj identify's interval level
@@ -210,6 +209,13 @@ NOT_RESULTS = {
         "alternating 1 and 2 workers",                 # what bench_sweep.py compares
     ],
     "docs/optimal.md": [],  # every number an input in code spans, or generated
+    "docs/architecture.md": [],
+    "docs/your_controller.md": [
+        "±1 is the full current",                       # the allocation's convention (u_nom 1)
+    ],
+    "docs/index.md": [
+        "in under 40 lines",                            # issue 23's bar for the example's size
+    ],
     "docs/envs.md": [
         "the paper's 12 s",                            # the steps scenario's length (the task)
         "tracks the 12 s steps",
@@ -449,7 +455,7 @@ def test_every_relative_link_resolves(page):
       assert anchor in {_slug(h) for h in headings}, (page, target)
 
 
-def test_the_front_page_has_a_quick_start_for_every_verb_and_links_every_page(capsys):
+def test_the_front_page_has_a_quick_start_for_every_verb_and_links_the_index(capsys):
   from fesmj.cli import main
   assert main(["--help"]) == 0
   verbs = set(re.search(r"\{([\w,]+)\}", capsys.readouterr().out).group(1).split(","))
@@ -457,8 +463,47 @@ def test_the_front_page_has_a_quick_start_for_every_verb_and_links_every_page(ca
   text = (ROOT / "README.md").read_text()
   quick = text[text.index("## Quick start"):text.index("## Documentation")]
   assert verbs == set(re.findall(r"^- `fesmj (\w+)", quick, flags=re.M))
-  for page in docs_pages.PAGES[1:]:
-    assert f"]({page})" in text, page
+  assert "](docs/index.md)" in text
   assert len(re.findall(r"!\[", text)) == 1  # one picture
-  for section in ("## Layout", "## Data", "## License"):
+  for section in ("## Data", "## License"):
     assert section in text
+
+
+def test_the_front_page_is_at_most_12_kb():
+  assert len((ROOT / "README.md").read_bytes()) <= 12_000
+
+
+def test_the_index_and_every_pages_navigation_are_the_scripts():
+  import docs_index
+  assert docs_index.differences() == []
+  index = (ROOT / "docs" / "index.md").read_text()
+  for page in sorted((ROOT / "docs").glob("*.md")):
+    if page.name != "index.md":
+      assert f"]({page.name})" in index, page.name
+      assert "](index.md)" in page.read_text().split("\n", 1)[0], page.name
+
+
+def test_the_index_check_names_a_page_left_out_and_a_hand_edited_line(tmp_path):
+  import docs_index
+  shutil.copytree(ROOT / "docs", tmp_path / "docs", ignore=shutil.ignore_patterns("data",
+                                                                                 "figures"))
+  (tmp_path / "docs" / "extra.md").write_text("# An extra page\n")
+  manual = tmp_path / "docs" / "manual.md"
+  manual.write_text("edited\n" + manual.read_text().split("\n", 1)[1])
+  problems = docs_index.differences(tmp_path)
+  assert any(p.startswith("docs/extra.md: not in") for p in problems), problems
+  assert any(p.startswith("docs/manual.md: differs") and "'edited'" in p for p in problems)
+  (tmp_path / "docs" / "extra.md").unlink()
+  docs_index.write(tmp_path)
+  assert docs_index.differences(tmp_path) == []
+
+
+def test_no_page_cites_a_file_the_repository_does_not_hold():
+  """A path written in code style or as a link, with ../ leaving the page's own tree, resolves
+  inside the repository."""
+  for page in ["README.md"] + [f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md")]:
+    text = (ROOT / page).read_text()
+    for target in re.findall(r"`(\.\./[^`\s]+)`|\]\((\.\./[^)\s#]+)", text):
+      rel = next(t for t in target if t)
+      assert ((ROOT / page).parent / rel).resolve().is_relative_to(ROOT), (page, rel)
+      assert ((ROOT / page).parent / rel).exists(), (page, rel)

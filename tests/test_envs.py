@@ -168,7 +168,7 @@ def test_env_equals_a_plain_python_loop_of_the_same_functions():
   from gymnasium.utils import seeding
 
   from fesmj.loop.delivery import MAX_CHARGE_UC, deliver, sense
-  from fesmj.loop.records import KneeState
+  from fesmj.loop.results import KneeState
   from fesmj.loop.steppers import MujocoStepper
   from fesmj.plant.callbacks import muscle_callbacks, passive_callbacks
 
@@ -688,7 +688,7 @@ def test_a_reset_renews_the_episode_as_a_new_one():
   """The fast path (the episode's arrays restored in place, MuJoCo's data reset to the cached
   rest state) against the plain one (a new Episode, a new MjData and MujocoStepper's rest)."""
   from fesmj.envs.episode import Episode
-  from fesmj.loop.records import KneeState
+  from fesmj.loop.results import KneeState
   from fesmj.loop.steppers import MujocoStepper
   options = dict(profile="clinical", overrides=SHORT)  # a noisy goniometer: the noise renewed
   env = gymnasium.make(ENV, **options).unwrapped

@@ -1,4 +1,4 @@
-"""The two readings of the paper's law (``ctrl.form``, ../shared/design/REALISM.md section 5) and
+"""The two readings of the paper's law (``ctrl.form``, docs/paper.md) and
 the allocation's free parameters of its section IV (u_nom, tau1, tau2): small cases with known
 answers, the compiled loop against the Python loop for the direct form, and (slow) the bars the
 direct form meets on the ideal loop with the paper's gains (issue 13, "Must show")."""

@@ -250,7 +250,7 @@ def test_the_missing_key_is_not_filled_in_the_library_either(earlier_run):
 
 
 def _as_optimal_folder(data):
-  # The keys an optimal folder's config.json adds to a run's (fesmj.optimal.limit.optimal_run).
+  # The keys an optimal folder's config.json adds to a run's (fesmj.physical_limit.optimal_run).
   data.update(controller="optimal", command=["fesmj", "optimal", "steps", "--duration-s", "0.3"],
               sequence=dict(time_s=[0.0], current_q_ma=[12.0], current_h_ma=[0.0]))
 

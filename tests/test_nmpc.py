@@ -91,7 +91,7 @@ def test_nmpc_run_puts_its_real_time_figures_in_the_metrics():
 
 
 def test_a_scenarios_co_contraction_setting_does_not_reach_nmpc_but_a_users_is_refused():
-  from fesmj.scenarios.tracking import get_scenario
+  from fesmj.scenarios.closed_loop import get_scenario
   from fesmj.tracking import make_run_controller
   config = RunConfig.parse({}, preset="paper", controller="hosm", scenario="onoff")
   onoff = get_scenario("onoff")

@@ -18,13 +18,12 @@ def _blocks(lang, page=README):
 
 
 def test_readme_starts_with_the_two_setup_commands():
-  text = README.read_text()
-  bash = _blocks("bash")
-  assert "pip install ." in bash[0] and "fesmj run" in bash[0]
-  assert "pip install -e '.[test]'" in bash[1] and "pytest" in bash[1]
-  others = [i for i in (text.find("```text"), text.find("```python")) if i >= 0]
-  assert others, "the README has no other code block: the test below would check nothing"
-  assert text.find(bash[1]) < min(others)  # .ci/run runs these blocks first, every line
+  fenced = re.findall(r"```(\w*)\n(.*?)```", README.read_text(), flags=re.S)
+  # The first two fenced blocks of the page, whatever follows them (.ci/run runs these two).
+  (lang0, first), (lang1, second) = fenced[:2]
+  assert lang0 == lang1 == "bash"
+  assert "pip install ." in first and "fesmj run" in first
+  assert "pip install -e '.[test]'" in second and "pytest" in second
 
 
 def test_manual_python_example_runs(tmp_path, capsys):
@@ -66,11 +65,11 @@ def test_manual_error_example_is_what_the_cli_prints(capsys):
 
 
 def test_the_layout_section_matches_the_tree():
-  """Every module and package of fesmj is named in the README's layout, and every path it names
-  exists (a module listed inside its package's line counts)."""
+  """Every module and package of fesmj is named in docs/architecture.md's layout, and every path
+  it names exists (a module listed inside its package's line counts)."""
   root = pathlib.Path(__file__).resolve().parents[1]
-  text = (root / "README.md").read_text()
-  section = text[text.index("## Layout"):text.index("## Data")]
+  text = (root / "docs" / "architecture.md").read_text()
+  section = text[text.index("## Layout"):]
   block = section[section.index("```text"):section.index("```", section.index("```text") + 7)]
   named: set[str] = set()
   package = None
@@ -84,9 +83,9 @@ def test_the_layout_section_matches_the_tree():
       named.add(word if "/" in word or package is None else package + word)
   for path in sorted(named):
     if path.startswith(("fesmj", "controllers", "models", "scripts", "docs", "tests")):
-      assert (root / path).exists(), f"the README's layout names {path}, which does not exist"
+      assert (root / path).exists(), f"the architecture's layout names {path}, which does not exist"
   for module in sorted((root / "fesmj").rglob("*.py")):
     rel = module.relative_to(root).as_posix()
     if "__pycache__" in rel or module.name in ("__init__.py", "__main__.py") and rel != "fesmj/__init__.py":
       continue
-    assert rel in named, f"{rel} is not in the README's layout section"
+    assert rel in named, f"{rel} is not in docs/architecture.md's layout section"

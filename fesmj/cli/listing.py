@@ -14,6 +14,9 @@ def add_parser(sub) -> None:
   lst.add_argument("--preset", default="paper",
                    help="show parameter values of this preset (a name or a preset file)")
   lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
+  lst.add_argument("--controller", default=None, metavar="NAME",
+                   help="list only this controller's ctrl.* keys (fesmj's, an installed one, or "
+                        "package.module:Class)")
   lst.add_argument("--profiles", action="store_true",
                    help="print the loop profiles, stimulator devices and sensors with sources")
 
@@ -27,6 +30,9 @@ def run(args) -> int:
   plant = config.load_plant()                       # before anything is printed
   if args.profiles:
     _list_profiles()
+    return 0
+  if args.controller is not None:
+    _list_controllers([args.controller], args)
     return 0
   from fesmj.presets import PRESETS
   print("presets (--preset; the physio settings with their sources: fesmj list --preset physio "
@@ -90,7 +96,7 @@ def _list_profiles() -> None:
 
 def _list_run(args) -> None:
   import controllers
-  from fesmj.scenarios.tracking import DEFAULT_SCENARIO, SCENARIOS
+  from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, SCENARIOS
   print("closed-loop scenarios (fesmj run SCENARIO):")
   for name, make in SCENARIOS.items():
     s = make()
@@ -99,10 +105,18 @@ def _list_run(args) -> None:
   print("  reference    any CSV with columns time_s,angle_deg (fesmj run --reference FILE)")
   print("  scenario.duration_s (s); gait: scenario.time_scale (-), scenario.strides (-), "
         "scenario.offset_deg (deg)")
-  for name in controllers.CONTROLLERS:
+  _list_controllers(list(controllers.CONTROLLERS), args)
+
+
+def _list_controllers(names: list[str], args) -> None:
+  """Each controller's ``ctrl.*`` keys with default, unit and source (a user's class resolved
+  first: a bad name fails before anything is printed)."""
+  import controllers
+  rows = {name: controllers.controller_parameter_rows(name) for name in names}
+  for name in names:
     mark = " (default)" if name == controllers.DEFAULT_CONTROLLER else ""
     print(f"controller {name}{mark} (fesmj run --controller {name} --set ctrl.KEY=VALUE):")
-    for key, value, unit, source in controllers.controller_parameter_rows(name):
+    for key, value, unit, source in rows[name]:
       shown = f"{value:.6g}" if isinstance(value, float) else str(value)
       text = source if args.sources else source.split("]")[0] + "]"
       print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")

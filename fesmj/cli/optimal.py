@@ -1,5 +1,5 @@
 """``fesmj optimal``: the physical limit of a loop, the optimal stimulation sequence replayed
-open loop on the exact model (:mod:`fesmj.optimal.limit`).
+open loop on the exact model (:mod:`fesmj.physical_limit`).
 
 May use: every fesmj module and :mod:`controllers` (the command line is the top layer: it
 resolves names), through their public names.
@@ -18,7 +18,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
   from fesmj.plant.params import PRESET_NAMES
-  from fesmj.scenarios.tracking import DEFAULT_SCENARIO, SCENARIOS
+  from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, SCENARIOS
 
   opt = sub.add_parser(
       "optimal", help="the physical limit: the optimal stimulation sequence (CasADi + IPOPT on "
@@ -52,7 +52,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
   from fesmj.config import RunConfig, SolverOptions, parse_override_args
   try:
-    from fesmj.optimal.limit import optimal_run, split_options
+    from fesmj.physical_limit import optimal_run, split_options
   except ImportError as err:
     if "casadi" not in str(err):
       raise
@@ -85,7 +85,7 @@ def run(args) -> int:
 def _refuse_what_optimal_ignores(scenario: str | None, overrides: dict) -> None:
   """Refuses the settings fesmj optimal would accept and not use, and a scenario it has not,
   each in words of its own options (no --reference, no controller, no sensor)."""
-  from fesmj.scenarios.tracking import SCENARIOS
+  from fesmj.scenarios.closed_loop import SCENARIOS
   if scenario is not None and scenario not in SCENARIOS:
     raise InputError("scenario", scenario, f"one of {', '.join(SCENARIOS)} (fesmj optimal "
                      "takes a named scenario)")

@@ -18,7 +18,7 @@ __all__ = ["add_parser", "run", "gl_fallback", "gl_fallback_possible_or_raise",
 def add_parser(sub) -> None:
   import controllers
   from fesmj.plant.params import PRESET_NAMES
-  from fesmj.scenarios.tracking import SCENARIOS
+  from fesmj.scenarios.closed_loop import SCENARIOS
 
   ren = sub.add_parser(
       "render", help="render a run to an MP4 video (offscreen, EGL or OSMesa)",
@@ -102,7 +102,7 @@ def run(args) -> int:
   from pathlib import Path
 
   from fesmj.outputs.folder import locked
-  from fesmj.scenarios.tracking import SCENARIOS
+  from fesmj.scenarios.closed_loop import SCENARIOS
 
   source = Path(args.source)
   if args.source in SCENARIOS and not source.is_dir():

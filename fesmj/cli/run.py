@@ -19,7 +19,7 @@ __all__ = ["add_parser", "run"]
 def add_parser(sub) -> None:
   import controllers
   from fesmj.plant.params import PRESET_NAMES
-  from fesmj.scenarios.tracking import DEFAULT_SCENARIO, SCENARIOS
+  from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, SCENARIOS
 
   run = sub.add_parser(
       "run", help="closed-loop run: a controller tracks a reference (the paper's experiments)",
@@ -32,7 +32,8 @@ def add_parser(sub) -> None:
                    help="track the reference in FILE, a CSV with columns time_s,angle_deg "
                         "(knee flexion, deg)")
   run.add_argument("--controller", default=None,
-                   help=f"one of {', '.join(controllers.CONTROLLERS)} "
+                   help=f"one of {', '.join(controllers.CONTROLLERS)}, an installed "
+                        "controller, or your own class as package.module:Class "
                         f"(default {controllers.DEFAULT_CONTROLLER}; under --profile clinical "
                         "the profile's: implicit_smc, nmpc on the gait)")
   run.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")

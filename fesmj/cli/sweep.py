@@ -16,7 +16,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
   import controllers
-  from fesmj.scenarios.tracking import SCENARIOS
+  from fesmj.scenarios.closed_loop import SCENARIOS
 
   sw = sub.add_parser("sweep", help="Monte Carlo robustness sweep over model uncertainty",
                       description="Runs a scenario on N knees whose F0, K0, U_c, U_r, "
@@ -36,7 +36,8 @@ def add_parser(sub) -> None:
   sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
                   help="run on this Dask distributed scheduler (e.g. tcp://host:8786)")
   sw.add_argument("--controller", default=controllers.DEFAULT_CONTROLLER,
-                  help=f"one of {', '.join(controllers.CONTROLLERS)}")
+                  help=f"one of {', '.join(controllers.CONTROLLERS)}, an installed "
+                       "controller, or your own class as package.module:Class")
   sw.add_argument("--backend", default="mujoco", help="mujoco (default) or analytic")
   sw.add_argument("--preset", default="paper", help="body preset")
   sw.add_argument("--disturbance-nm", type=float_arg("--disturbance-nm"), default=0.0,
@@ -53,7 +54,7 @@ def run(args) -> int:
 
   from fesmj.config import parse_override_args
   from fesmj.sweep import SweepConfig, SweepInterrupted, progress_bar, run_sweep
-  from fesmj.scenarios.tracking import SCENARIOS
+  from fesmj.scenarios.closed_loop import SCENARIOS
 
   if args.scenario not in SCENARIOS:
     raise InputError("scenario", args.scenario, f"one of {', '.join(SCENARIOS)}")

@@ -21,10 +21,10 @@ policy does, and (the rows but ``*_no_reset``) includes the resets: a measuremen
   its reset untimed.
 
 Ratios are a row's time over the mean of the plain times just before and after it, in the same
-round (:func:`fesmj.bench.interleaved_rounds`); steps per second are medians and best over
+round (:func:`fesmj.timing.interleaved_rounds`); steps per second are medians and best over
 rounds. No timing is asserted in tests.
 
-May use: :mod:`fesmj.bench`, :mod:`fesmj.envs`, gymnasium, mujoco, numpy.
+May use: :mod:`fesmj.timing`, :mod:`fesmj.envs`, gymnasium, mujoco, numpy.
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ from typing import Any, Callable
 
 import mujoco
 import numpy as np
+
+from fesmj.timing import interleaved_rounds
 
 __all__ = ["run_env_bench", "MYOSUITE_ENV", "MYOSUITE_STEPS"]
 
@@ -181,7 +183,6 @@ def run_env_bench(rounds: int = 5, vector_envs: int = 8, episodes: int = 1) -> d
   import gymnasium
 
   import fesmj.envs  # noqa: F401 - registers fesmj/KneeFES-v0
-  from fesmj.bench import interleaved_rounds
   single = gymnasium.make(fesmj.envs.ENV_ID)
   episode_steps = single.unwrapped.task.n_total  # physics steps; env steps below
   env_steps = single.unwrapped.task.new_episode(np.random.default_rng(0)).n_env_steps

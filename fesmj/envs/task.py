@@ -30,8 +30,8 @@ class KneeTask:
 
   def __init__(self, options: EnvOptions):
     from fesmj.config import RunConfig, SolverOptions
-    from fesmj.loop.records import MAX_PHYSICS_STEPS, period_to_steps, steps_for
-    from fesmj.scenarios.tracking import get_scenario
+    from fesmj.loop.results import MAX_PHYSICS_STEPS, period_to_steps, steps_for
+    from fesmj.scenarios.closed_loop import get_scenario
     self.options = options
     self.config = RunConfig.parse(
         options.run_overrides(), preset=options.preset, profile=options.profile,
@@ -128,7 +128,7 @@ class KneeTask:
     ``fesmj run`` starts. Made once for the task's own plant (shared: never write into them)."""
     if plant is self.plant and self._rest is not None:
       return self._rest
-    from fesmj.loop.records import KneeState
+    from fesmj.loop.results import KneeState
     from fesmj.loop.steppers import MujocoStepper
     stepper = MujocoStepper(plant, KneeState())
     m = plant.model

@@ -48,7 +48,7 @@ __all__ = ["KneeFESVectorEnv"]
 #: size the batch and the stacked arrays from a mistyped number.
 MAX_NUM_ENVS = 4096
 #: Most bytes the sub-envs' episode arrays may take together [choice]: 4 GiB, the budget of one
-#: ``fesmj run`` (fesmj.loop.records.MAX_PHYSICS_STEPS); checked before any is made.
+#: ``fesmj run`` (fesmj.loop.results.MAX_PHYSICS_STEPS); checked before any is made.
 MAX_VECTOR_BYTES = 4 * 2**30
 #: Most threads of MuJoCo's pool [choice]: 256, more than the CPUs of any one machine the env
 #: runs on (0: every CPU); a thread count is a size of the pool, bounded before it is made.

@@ -110,10 +110,10 @@ def predict(recording, config, *, backend: str = "mujoco") -> dict[str, np.ndarr
 
 
 def _check_replay_length(recording, config) -> None:
-  """Refuses a replay of more than :data:`fesmj.loop.records.MAX_PHYSICS_STEPS` physics steps
+  """Refuses a replay of more than :data:`fesmj.loop.results.MAX_PHYSICS_STEPS` physics steps
   (the isometric one, like a free knee's, makes arrays of one row per step) before any is made,
   naming ``--timestep-s`` when it was chosen, else the recording's last sample time."""
-  from fesmj.loop.records import steps_for
+  from fesmj.loop.results import steps_for
   h = config.solver.timestep_s or 1e-4  # the MJCF's step by default
   span = float(recording.time_s[-1] - recording.time_s[0])
   if span > 0:

@@ -172,7 +172,7 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
     raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
   if not (math.isfinite(torque_noise_nm) and torque_noise_nm >= 0):
     raise InputError("--torque-noise-nm", torque_noise_nm, "a finite SD >= 0 (N m)")
-  from fesmj.loop.records import steps_for
+  from fesmj.loop.results import steps_for
   stim = config.stimulation
   h = config.solver.timestep_s or 1e-4  # the physics step (s; the MJCF's 1e-4 s by default)
   # Each sample lasts whole physics steps: the step is at most the sample period (the samples

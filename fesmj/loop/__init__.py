@@ -1,6 +1,6 @@
 """The simulation loop: one :func:`fesmj.loop.simulate.simulate` for either backend.
 
-Records crossing the loop's boundary (:mod:`fesmj.loop.records`), one step of each backend
+Records crossing the loop's boundary (:mod:`fesmj.loop.results`), one step of each backend
 (:mod:`fesmj.loop.steppers`), the adaptive reference (:mod:`fesmj.loop.adaptive`), a
 controller and a reference as a command source (:mod:`fesmj.loop.closed_loop`), and the
 compiled closed loop (:mod:`fesmj.loop.fast`, :mod:`fesmj.loop.fast_kernel`). A sensor or a

@@ -2,7 +2,7 @@
 held inputs: the reference for the fixed-step paths (:class:`fesmj.loop.simulate.Adaptive`).
 
 May use: :mod:`fesmj.plant`, :mod:`fesmj.twin`, :mod:`fesmj.stimulator`, :mod:`fesmj.layouts`,
-:mod:`fesmj.loop.records`, :mod:`fesmj.loop.delivery`, scipy, numpy.
+:mod:`fesmj.loop.results`, :mod:`fesmj.loop.delivery`, scipy, numpy.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from fesmj.errors import InputError, JointRangeExceeded, SimulationDiverged
 from fesmj.layouts import N_STATE, STATE_NAMES, pack_plant
-from fesmj.loop.records import (Backend, KneeState, SimResult, build_result, check_step_counts,
+from fesmj.loop.results import (Backend, KneeState, SimResult, build_result, check_step_counts,
                                 steps_for)
 from fesmj.plant.model import Plant
 from fesmj.loop.delivery import Pipeline, control_instant, deliver

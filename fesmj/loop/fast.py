@@ -26,7 +26,7 @@ reference and stimulation mode, no external torque. Anything else runs the Pytho
 (:func:`supports` says which); results are the same either way.
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.jit`, :mod:`fesmj.layouts`, :mod:`fesmj.loop`,
-:mod:`fesmj.loop.records`, :mod:`fesmj.loop.steppers`, :mod:`fesmj.plant`,
+:mod:`fesmj.loop.results`, :mod:`fesmj.loop.steppers`, :mod:`fesmj.plant`,
 :mod:`fesmj.plant.callback_state`, :mod:`fesmj.plant.compiled`, mujoco, numpy.
 """
 
@@ -104,9 +104,10 @@ class CompiledSample:
 
 
 def compiled_sample(controller) -> CompiledSample | None:
-  """The controller's compiled sample, or None (no ``compiled_sample`` method, or it has none
-  for these settings)."""
-  method = getattr(controller, "compiled_sample", None)
+  """The controller's compiled sample (its ``compiled_sample()``, declared on
+  :class:`controllers.Controller`), or None: it has none for these settings, or it is a
+  command source of another kind (any object the loop can call)."""
+  method = getattr(controller, "compiled_sample", None)  # the loop takes any command source
   return method() if callable(method) else None
 
 
@@ -150,7 +151,7 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
   from fesmj import layouts
   from fesmj.errors import JointRangeExceeded
   from fesmj.layouts import LoopStatus, pack_plant
-  from fesmj.loop.records import Backend, build_result, steps_for
+  from fesmj.loop.results import Backend, build_result, steps_for
   from fesmj.loop.steppers import TwinMethod, MujocoStepper
 
   initial.check(plant.params)

@@ -15,7 +15,7 @@ same zero-order-held inputs.
 - :class:`Acceleration`: the plain Python path, or compiled code (the numba muscle callback,
   and the compiled closed loop :mod:`fesmj.loop.fast`), bit-identical to it.
 
-The run's record and the boundary types are in :mod:`fesmj.loop.records`.
+The run's record and the boundary types are in :mod:`fesmj.loop.results`.
 
 May use: mujoco, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`, :mod:`fesmj.sensors`,
 :mod:`fesmj.twin`, :mod:`fesmj.layouts`, the other modules of :mod:`fesmj.loop`.
@@ -34,7 +34,7 @@ from fesmj.loop import fast
 from fesmj.loop.adaptive import simulate_adaptive
 from fesmj.loop.closed_loop import ClosedLoop
 from fesmj.loop.delivery import control_instant, deliver, make_pipeline, sense
-from fesmj.loop.records import (MAX_PHYSICS_STEPS, Backend, CommandSource, KneeState, SimResult,
+from fesmj.loop.results import (MAX_PHYSICS_STEPS, Backend, CommandSource, KneeState, SimResult,
                                 backend_of, build_result, check_step_counts, steps_for,
                                 open_loop, period_to_steps)
 from fesmj.loop.steppers import TwinMethod, TwinStepper, MujocoStepper

@@ -3,7 +3,7 @@
 layout (:data:`fesmj.layouts.STATE_NAMES`).
 
 May use: mujoco, :mod:`fesmj.twin`, :mod:`fesmj.layouts`, :mod:`fesmj.plant`,
-:mod:`fesmj.loop.records`.
+:mod:`fesmj.loop.results`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import mujoco
 
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
-from fesmj.loop.records import KneeState
+from fesmj.loop.results import KneeState
 from fesmj.plant.model import Plant
 from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS
 from fesmj.twin import kernel as twin_kernel

@@ -1,10 +1,9 @@
-"""The physical limit of a loop by optimal control, and the pieces the NMPC shares with it.
+"""Optimal control of the knee loop: the solver library that ``fesmj optimal`` (the physical
+limit, :mod:`fesmj.physical_limit`) and the NMPC build on. It imports nothing above the loop.
 
 * :mod:`fesmj.optimal.model`: the twin's right-hand side in CasADi, non-smooth parts smoothed.
 * :mod:`fesmj.optimal.schedule`: when each command reaches each muscle (the exact loop's timing).
 * :mod:`fesmj.optimal.problem`: the direct multiple-shooting problem, solved by IPOPT.
-* :mod:`fesmj.optimal.limit`: ``fesmj optimal``: the optimum, replayed open loop on the exact
-  model (MuJoCo and the twin) through the loop of ``fesmj run``.
 
 CasADi is a core dependency (``nmpc``, which builds on this package, is the clinical gait's
 default controller); importing this package without it fails with the ImportError of ``casadi``.

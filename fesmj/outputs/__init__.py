@@ -5,5 +5,5 @@ Atomic files, the one CSV and JSON encoders and the versions a result was produc
 written (:mod:`fesmj.outputs.folder`); a run's folder (:mod:`fesmj.outputs.run_files`); the one
 progress bar (:mod:`fesmj.outputs.progress`).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.loop.records`, numpy, matplotlib.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.loop.results`, numpy, matplotlib.
 """

@@ -116,6 +116,6 @@ def versions() -> dict[str, str]:
   import mujoco
   import scipy
 
-  import fesmj
-  return dict(fesmj=fesmj.__version__, mujoco=mujoco.__version__, numpy=np.__version__,
+  from fesmj.version import __version__
+  return dict(fesmj=__version__, mujoco=mujoco.__version__, numpy=np.__version__,
               scipy=scipy.__version__, python=platform.python_version())

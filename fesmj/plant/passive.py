@@ -20,7 +20,7 @@ perpendicular to the shank): the gastrocnemius term grows as phi_A decreases, i.
 dorsiflexion, which stretches it (a public MATLAB copy, used by Miller et al. 2012, flips that
 sign on purpose and says so). The coefficients were checked against four independent public
 implementations; one of them prints the last exponent as 1.50 phi_K instead of 0.150 phi_K
-(the typo REALISM.md warns of): the three others and REALISM.md agree on 0.150.
+(a typo): the three others agree on 0.150.
 
 fesmj fixes the hip and ankle angles of the seated posture (``joint.hip_angle_deg``,
 ``joint.ankle_angle_deg``) and converts Theta (rad) to degrees inside. The viscous part of the

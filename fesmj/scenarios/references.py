@@ -33,7 +33,7 @@ __all__ = ["Reference", "StepReference", "GaitReference", "TabulatedReference",
            "MAX_REFERENCE_ROWS"]
 
 #: Most rows (blank ones included) a reference CSV may have after its header [choice]: a sample
-#: every 0.2 ms over the longest run fesmj takes (200 s, fesmj.loop.records.MAX_PHYSICS_STEPS at
+#: every 0.2 ms over the longest run fesmj takes (200 s, fesmj.loop.results.MAX_PHYSICS_STEPS at
 #: the default 1e-4 s step), finer than any reference needs; the reader holds about 300 bytes a
 #: row, so it stays near 300 MB, where a 10-million-row file took 5.5 GB.
 MAX_REFERENCE_ROWS = 1_000_000

@@ -45,7 +45,7 @@ def train_inputs(stim: StimulationParams, muscle: MuscleParams, *, current_ma: f
   from fesmj.loop.delivery import deliver, make_pipeline
   from fesmj.sensors import SensorParams
   from fesmj.stimulator import STIM_MAX_PULSE_WIDTH_US
-  from fesmj.loop.records import steps_for
+  from fesmj.loop.results import steps_for
   f = stim.frequency_hz if frequency_hz is None else frequency_hz
   # At most MAX_PHYSICS_STEPS steps, checked before the per-step arrays are made.
   n = steps_for(duration_s, timestep_s)

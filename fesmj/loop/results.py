@@ -151,7 +151,8 @@ def open_loop(command: Callable[[float], StimulationCommand]) -> CommandSource:
 
 
 def period_to_steps(period_s: float, timestep_s: float, name: str = "control_period_s") -> int:
-  """The control period as a whole number of physics steps (STYLE.md principle 8).
+  """The control period as a whole number of physics steps (a controller's period never drifts
+  against the physics clock).
 
   Raises :class:`InputError` unless ``period_s`` is a positive integer multiple of the step
   (to 1e-9 relative).

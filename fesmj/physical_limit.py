@@ -20,8 +20,7 @@ it had, whose error is only an upper bound on the limit.
 The ideal stimulator has no pulse clock: the optimiser holds each value for ``opt.period_s``
 (default 10 ms, a choice), and the replay samples at that period.
 
-May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.problem`, :mod:`fesmj.optimal.schedule`,
-:mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`,
+May use: :mod:`fesmj.optimal`, :mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`,
 :mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.outputs.files`, numpy.
 """
