@@ -18,14 +18,18 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping
 
-from controllers.base import (CoContraction, CoContractionParams, Controller, ControlSignals,
-                              make_params, sliding_variable)
-from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
-from controllers.ilc import ILCImplicitSMC, ILCParams
+from controllers.base import (CONTROLLERS, CoContraction, CoContractionParams, ControlContext,
+                              Controller, ControlSignals, make_params, register_controller,
+                              sliding_variable)
+# The laws register themselves (@register_controller) as their modules are imported: this order
+# is the order of CONTROLLERS (fesmj list, error messages).
+from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
 from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
                                    SuperTwisting, SuperTwistingParams)
+from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
+from controllers.ilc import ILCImplicitSMC, ILCParams
+from controllers.nmpc import NMPC  # needs casadi, a core dependency
 from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
-from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
 from fesmj import user_code
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
@@ -39,13 +43,9 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
            "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows", "controller_keys",
-           "checked_controller_class", "ENTRY_POINT_GROUP"]
+           "checked_controller_class", "ENTRY_POINT_GROUP", "ControlContext",
+           "register_controller", "NMPC"]
 
-CONTROLLERS: dict[str, type[Controller]] = {
-    c.name: c for c in (PrescribedConvergence, SuperTwisting, BoundaryLayerSMC, PID, ImplicitSMC,
-                        ILCImplicitSMC)}
-from controllers.nmpc import NMPC  # noqa: E402 - needs casadi, a core dependency
-CONTROLLERS[NMPC.name] = NMPC
 DEFAULT_CONTROLLER = "hosm"
 #: [paper] "The simulation sampling period was set to 1e-4 sec" (section IV): the controller
 #: samples at every physics step of the MJCF's 1e-4 s.
@@ -156,13 +156,12 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                        "none, unless a reference and the plant are given")
     feedforward = InverseModelFeedforward(reference, plant, stim, u_nom=alloc.u_nom,
                                           tau1=alloc.tau1, tau2=alloc.tau2, params=ff_params)
-  if cls.needs_model:  # a model-based law (predictor, NMPC): the loop's model
-    if feedforward is not None:
-      raise InputError("ctrl.feedforward", ff_params.feedforward.value,
-                       f"none with {name}: its model already previews the reference")
-    return cls(params, CoContraction(alloc, stim), period,
-               plant=PlantParams() if plant is None else plant, stim=stim, reference=reference)
-  return cls(params, CoContraction(alloc, stim), period, feedforward=feedforward)
+  if cls.needs_model and feedforward is not None:  # a model-based law: its model previews
+    raise InputError("ctrl.feedforward", ff_params.feedforward.value,
+                     f"none with {name}: its model already previews the reference")
+  model = PlantParams() if plant is None and cls.needs_model else plant
+  return cls(params, ControlContext(CoContraction(alloc, stim), period, stim=stim, plant=model,
+                                    reference=reference, feedforward=feedforward))
 
 
 def _parameter_groups(cls) -> dict[str, type]:

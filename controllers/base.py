@@ -1,7 +1,8 @@
 """The controller interface and the co-contraction allocation shared by every controller.
 
-A controller is built from its parameter record and a sampling period, offers ``reset()``, and
-is called once per control sample with
+A controller is built from its parameter record and a :class:`ControlContext` (the allocation,
+the sampling period, the stimulation, the model, the reference), offers ``reset()``, and is
+called once per control sample with
 
     (time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
 
@@ -31,7 +32,8 @@ from fesmj.stimulator import StimulationCommand
 from fesmj.records import apply_overrides, documented, quantity, validate_fields
 from fesmj.stimulator import StimulationParams
 
-__all__ = ["Controller", "ControlSignals", "CoContractionParams", "CoContraction",
+__all__ = ["Controller", "ControlContext", "CONTROLLERS", "register_controller", "ControlSignals",
+           "CoContractionParams", "CoContraction",
            "sliding_variable", "sign", "SIGN_ZERO", "allocate"]
 
 
@@ -143,14 +145,56 @@ def allocate(u: float, xi_q: float, xi_h: float, u_nom: float, tau1: float, tau2
   return min(i_q, max_current_ma), min(i_h, max_current_ma)
 
 
+@dataclasses.dataclass(frozen=True)
+class ControlContext:
+  """What every controller is built with besides its gains: one constructor signature,
+  ``Controller(params, context)``, for every law (fesmj's and a user's).
+
+  Attributes:
+    allocation: the co-contraction mapping of u to the two currents (the stimulator's limits and
+      pulse width inside).
+    period_s: the sampling period (s) the law is discretised with.
+    stim: the stimulation (I_max, pulse width, recruitment, the device); None in a bare test.
+    plant: the controller's model of the knee (:class:`fesmj.plant.params.PlantParams`), which
+      a model-based law predicts on (``fesmj run`` passes :attr:`fesmj.config.RunConfig.model`);
+      None: none given.
+    reference: the reference the run tracks (t -> (angle rad, velocity rad/s)), for a law that
+      previews it; None: none given.
+    feedforward: an optional t -> u_ff added to the law's u before the allocation
+      (:mod:`controllers.feedforward`).
+  """
+
+  allocation: "CoContraction"
+  period_s: float
+  stim: StimulationParams | None = None
+  plant: Any = None
+  reference: Any = None
+  feedforward: Callable[[float], float] | None = None
+
+
+#: Every controller of fesmj by name, in the order they are registered
+#: (:func:`register_controller`; ``controllers/__init__.py`` imports their modules in order).
+CONTROLLERS: dict[str, type] = {}
+
+
+def register_controller(cls: type) -> type:
+  """Class decorator: registers a controller under its ``name`` (``fesmj run --controller
+  NAME``). A user's class needs none: it runs as ``package.module:Class`` or through an entry
+  point (docs/your_controller.md)."""
+  if not cls.name or cls.name in CONTROLLERS or ":" in cls.name:
+    raise ValueError(f"{cls.__name__}: a controller needs a unique name without ':', "
+                     f"got {cls.name!r}")
+  CONTROLLERS[cls.name] = cls
+  return cls
+
+
 class Controller(abc.ABC):
   """A sampled controller: parameters at construction, ``reset()``, one call per sample.
 
   Subclasses implement :meth:`_control` (the law, returning u) and :meth:`_reset`; the base class
   does the allocation and keeps :attr:`signals`. ``params`` is the law's record (a frozen
-  dataclass with units and sources), ``allocation`` the co-contraction mapping, ``period_s`` the
-  sampling period (s) the law is discretised with, ``feedforward`` an optional t -> u_ff added
-  to the law's u before allocation (:mod:`controllers.feedforward`).
+  dataclass with units and sources), ``context`` what it is built with (:class:`ControlContext`:
+  ``allocation``, ``period_s``, ``feedforward`` are kept as attributes of the same names).
   """
 
   #: name used by ``fesmj run --controller`` and in result files.
@@ -175,17 +219,21 @@ class Controller(abc.ABC):
     None: the loop then samples this object in Python."""
     return None
 
-  def __init__(self, params: Any, allocation: CoContraction, period_s: float,
-               feedforward: Callable[[float], float] | None = None):
+  def __init__(self, params: Any, context: ControlContext):
     if not isinstance(params, self.params_type):
       raise TypeError(f"{type(self).__name__} needs {self.params_type.__name__}, got "
                       f"{type(params).__name__}")
+    if not isinstance(context, ControlContext):
+      raise TypeError(f"{type(self).__name__} needs a ControlContext, got "
+                      f"{type(context).__name__}")
+    period_s = context.period_s
     if not (isinstance(period_s, (int, float)) and math.isfinite(period_s) and period_s > 0):
       raise InputError("ctrl.period_s", period_s, "a finite sampling period > 0 s")
     self.params = params
-    self.allocation = allocation
+    self.context = context
+    self.allocation = context.allocation
     self.period_s = float(period_s)
-    self.feedforward = feedforward
+    self.feedforward = context.feedforward
     self.signals = ControlSignals()
     self.reset()
 

@@ -32,7 +32,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from controllers.base import Controller, sign, sliding_variable
+from controllers.base import Controller, register_controller, sign, sliding_variable
 from fesmj.records import documented, quantity, validate_fields
 
 __all__ = ["SuperTwistingParams", "SuperTwisting", "BoundaryLayerParams", "BoundaryLayerSMC",
@@ -57,6 +57,7 @@ class SuperTwistingParams:
     validate_fields(self)
 
 
+@register_controller
 class SuperTwisting(Controller):
   """Super-twisting on s, integrated with explicit Euler at the sampling period."""
 
@@ -95,6 +96,7 @@ class BoundaryLayerParams:
     validate_fields(self)
 
 
+@register_controller
 class BoundaryLayerSMC(Controller):
   """u = -K sat(s / Phi)."""
 
@@ -129,6 +131,7 @@ class PIDParams:
     validate_fields(self)
 
 
+@register_controller
 class PID(Controller):
   """PID with conditional-integration anti-windup; s is not defined (NaN)."""
 

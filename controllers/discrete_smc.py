@@ -50,8 +50,9 @@ from __future__ import annotations
 
 import dataclasses
 
-from controllers.base import Controller, ControlSignals, sign, sliding_variable
-from controllers.hosm import convergence_curve
+from controllers.base import (Controller, ControlSignals, register_controller, sign,
+                              sliding_variable)
+from controllers.hosm import ConvergenceGains, convergence_curve
 from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.records import documented, quantity, validate_fields
@@ -61,17 +62,11 @@ __all__ = ["ImplicitSMCParams", "ImplicitSMC", "implicit_selection"]
 
 @documented
 @dataclasses.dataclass(frozen=True)
-class ImplicitSMCParams(ObserverParams):
-  """Gains of the implicit, predictive prescribed-convergence law (module docstring); the twin
-  observer's (:class:`controllers.twin_predictor.ObserverParams`) come first."""
+class ImplicitSMCParams(ConvergenceGains, ObserverParams):
+  """Gains of the implicit, predictive prescribed-convergence law (module docstring): the twin
+  observer's (:class:`controllers.twin_predictor.ObserverParams`) first, then the convergence
+  gains it shares with HOSM (:class:`controllers.hosm.ConvergenceGains`), then its own."""
 
-  slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
-                                source="[paper] lambda of the sliding variable, eq. 3")
-  convergence_gain: float = quantity(
-      20.0, "(rad/s)^(1-rho)/s", lo=0.0, lo_open=True,
-      source="[paper] lambda_1 of the prescribed convergence curve g, eq. 9")
-  exponent: float = quantity(0.7, "-", lo=0.5, hi=1.0, hi_open=True,
-                             source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
   max_control: float = quantity(
       1.0, "-", lo=0.0, lo_open=True, hi=1.0,
       source="[paper] V_M of the direct reading, the bound of |u| (1: I_max)")
@@ -107,6 +102,7 @@ def implicit_selection(sigma, max_control: float, steps: int) -> float:
   return 0.5 * (lo + hi)
 
 
+@register_controller
 class ImplicitSMC(Controller):
   """The implicit prescribed-convergence law on the twin's predictor (module docstring)."""
 
@@ -114,13 +110,13 @@ class ImplicitSMC(Controller):
   params_type = ImplicitSMCParams
   needs_model = True
 
-  def __init__(self, params, allocation, period_s, feedforward=None, *, plant, stim,
-               reference=None):
-    if plant is None:
-      raise InputError("--controller", self.name, "a run with a plant (its twin predicts)")
-    self.plant, self.stim, self.reference = plant, stim, reference
-    self.predictor = TwinPredictor.observing(plant, stim, period_s, params)
-    super().__init__(params, allocation, period_s, feedforward=feedforward)
+  def __init__(self, params, context):
+    if context.plant is None or context.stim is None:
+      raise InputError("--controller", self.name, "a run with a plant and the stimulation (its "
+                       "twin predicts)")
+    self.plant, self.stim, self.reference = context.plant, context.stim, context.reference
+    self.predictor = TwinPredictor.observing(self.plant, self.stim, context.period_s, params)
+    super().__init__(params, context)
 
   def _reset(self) -> None:
     self.predictor.reset()

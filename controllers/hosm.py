@@ -51,11 +51,11 @@ import dataclasses
 import enum
 import math
 
-from controllers.base import Controller, allocate, sign, sliding_variable
+from controllers.base import Controller, allocate, register_controller, sign, sliding_variable
 from controllers.differentiators import FiniteDifference, LevantDifferentiator
 from fesmj.records import documented, enum_quantity, quantity, validate_fields
 
-__all__ = ["Differentiator", "HOSMForm", "HOSMParams", "PrescribedConvergence",
+__all__ = ["ConvergenceGains", "Differentiator", "HOSMForm", "HOSMParams", "PrescribedConvergence",
            "convergence_curve", "prescribed_convergence_step", "direct_convergence_control",
            "hosm_sample"]
 
@@ -71,10 +71,11 @@ class HOSMForm(enum.Enum):
   DIRECT = "direct"      # u = -V_M sign(y2 - g(y1)): Levant's law for relative degree 2
 
 
-@documented
 @dataclasses.dataclass(frozen=True)
-class HOSMParams:
-  """Gains of the prescribed convergence law (paper section III, MODEL.md section 6)."""
+class ConvergenceGains:
+  """The gains of the paper's prescribed convergence, shared by every law built on it (the
+  HOSM law here, the implicit law of :mod:`controllers.discrete_smc`): the sliding variable's
+  slope and the curve g (paper eqs. 3 and 9, MODEL.md section 6)."""
 
   slope_per_s: float = quantity(10.0, "1/s", lo=0.0, lo_open=True,
                                 source="[paper] lambda of the sliding variable, eq. 3")
@@ -83,6 +84,17 @@ class HOSMParams:
       source="[paper] lambda_1 of the prescribed convergence curve g, eq. 9")
   exponent: float = quantity(0.7, "-", lo=0.5, hi=1.0, hi_open=True,
                              source="[paper] rho of g, eq. 9 (0.5 <= rho < 1)")
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class HOSMParams(ConvergenceGains):
+  """Gains of the prescribed convergence law (paper section III, MODEL.md section 6): the
+  convergence gains, then the law's own."""
+
   max_rate_per_s: float = quantity(
       1.0, "1/s", lo=0.0, lo_open=True,
       source="[paper] V_M, the rate of u in eq. 8; with form=direct the magnitude of u itself "
@@ -130,6 +142,7 @@ def direct_convergence_control(y1: float, y2: float, max_rate: float, gain: floa
   return min(max(u, -1.0), 1.0)
 
 
+@register_controller
 class PrescribedConvergence(Controller):
   """HOSM with the prescribed convergence law (paper eqs. 3, 8, 9, 13), sampled at T, in
   either reading (``params.form``)."""
@@ -178,7 +191,8 @@ class PrescribedConvergence(Controller):
                   tau1=a.params.tau1, tau2=a.params.tau2, max_current_ma=a.max_current_ma)
     law = np.array([values[name] for name in LAW_LAYOUT])
     alloc = np.array([values[name] for name in ALLOC_LAYOUT])
-    return CompiledSample(function=_compiled_hosm_sample(), law=law, alloc=alloc)
+    return CompiledSample(function=_compiled_hosm_sample(), law=law, alloc=alloc,
+                          pulse_width_us=a.pulse_width_us)
 
 
 #: Slots of the packed law and allocation of :func:`hosm_sample` (units: 1/s, s, 1/s,

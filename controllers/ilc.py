@@ -47,6 +47,7 @@ import math
 
 import numpy as np
 
+from controllers.base import register_controller
 from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
 from fesmj.errors import InputError
 from fesmj.records import documented, quantity, validate_fields
@@ -156,21 +157,21 @@ class StrideLearning:
     return np.convolve(padded, kernel, mode="valid")
 
 
+@register_controller
 class ILCImplicitSMC(ImplicitSMC):
   """:class:`ImplicitSMC` tracking the reference adjusted by stride learning."""
 
   name = "ilc"
   params_type = ILCParams
 
-  def __init__(self, params, allocation, period_s, feedforward=None, *, plant, stim,
-               reference=None):
+  def __init__(self, params, context):
+    reference = context.reference
     period = params.stride_period_s or getattr(reference, "stride_s", 0.0)
     if not period:
       raise InputError("ctrl.stride_period_s", params.stride_period_s,
                        "> 0 s, or a cyclic reference (the gait scenario) whose stride it takes")
     self.learning = StrideLearning(period, getattr(reference, "gait_start_s", 0.0), params)
-    super().__init__(params, allocation, period_s, feedforward, plant=plant, stim=stim,
-                     reference=reference)
+    super().__init__(params, context)
 
   def _reset(self) -> None:
     super()._reset()

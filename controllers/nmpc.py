@@ -66,7 +66,7 @@ import time
 
 import numpy as np
 
-from controllers.base import Controller, ControlSignals
+from controllers.base import Controller, ControlSignals, register_controller
 from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
@@ -157,6 +157,7 @@ def _split(segments: list[Segment], at: int) -> list[Segment]:
   return out
 
 
+@register_controller
 class NMPC(Controller):
   """Nonlinear MPC on the twin (module docstring). Needs the reference, the plant parameters
   and the stimulation (``make_controller`` passes them)."""
@@ -168,8 +169,9 @@ class NMPC(Controller):
   #: It sets both currents itself: the co-contraction keys (xi, u_nom, tau) do not apply.
   uses_allocation = False
 
-  def __init__(self, params, allocation, period_s, feedforward=None, *, reference=None,
-               plant=None, stim=None):
+  def __init__(self, params, context):
+    reference, plant, stim, period_s = (context.reference, context.plant, context.stim,
+                                        context.period_s)
     if reference is None or plant is None or stim is None:
       raise InputError("--controller", "nmpc", "a run with a reference, the plant and the "
                        "stimulation (fesmj run builds them)")
@@ -180,7 +182,7 @@ class NMPC(Controller):
     self.predictor = TwinPredictor.observing(plant, stim, float(period_s), params)
     self.predictor.compile()  # not inside the first pulse's time
     self._setup(params, float(period_s))
-    super().__init__(params, allocation, period_s, feedforward)
+    super().__init__(params, context)
 
   def _setup(self, params: NMPCParams, period_s: float) -> None:
     stim, plant, h = self.stim, self.plant_params, MODEL_STEP_S

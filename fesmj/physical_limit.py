@@ -20,8 +20,8 @@ it had, whose error is only an upper bound on the limit.
 The ideal stimulator has no pulse clock: the optimiser holds each value for ``opt.period_s``
 (default 10 ms, a choice), and the replay samples at that period.
 
-May use: :mod:`fesmj.optimal`, :mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`,
-:mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
+May use: :mod:`fesmj.optimal`, :mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`,
+:mod:`fesmj.metrics`, :mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.outputs.files`, numpy.
 """
 
@@ -36,9 +36,7 @@ import numpy as np
 from fesmj.config import RunConfig
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
-from fesmj.loop.closed_loop import ClosedLoop
-from fesmj.loop.simulate import KneeState, simulate, steps_for
-from fesmj.metrics import tracking_metrics
+from fesmj.loop.simulate import KneeState, steps_for
 from fesmj.optimal.model import Smoothing
 from fesmj.outputs.files import versions
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
@@ -48,7 +46,7 @@ from fesmj.sensors import latency_steps
 from fesmj.stimulator import STIM_MAX_CHARGE_PER_PHASE_UC, RecruitmentShape, StimulationCommand
 from fesmj.stimulator import StimulationMode
 from fesmj.stimulator.devices import deliverable
-from fesmj.tracking import TrackingRun, loop_metrics, prepare_run
+from fesmj.tracking import TrackingRun, prepare_run, record_run
 
 __all__ = ["OptimalOptions", "OptimalRun", "optimal_run", "split_options", "loop_problem",
            "sequential_rounding"]
@@ -302,29 +300,12 @@ def _replay(config: RunConfig, prepared, currents, instants_s, backend: str) -> 
   builds it."""
   plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
   playback = _Playback(currents, instants_s, stim.pulse_width_us, stim.max_current_ma)
-  loop = ClosedLoop(playback, scen.reference)
-  sim = simulate(plant, stim, loop, duration_s=scen.duration_s, backend=backend,
-                 initial=KneeState(), control_period_steps=prepared.control_steps,
-                 record_every=config.solver.record_every, acceleration=config.solver.acceleration,
-                 sensor=config.sensor, seed=config.seed)
-  t = sim.time_s
-  ref = np.array([scen.reference(float(x)) for x in t], dtype=float).reshape(-1, 2)
-  sig = loop.signals_at(t)
-  metrics = tracking_metrics(t, sim.angle_deg, np.degrees(ref[:, 0]), sim.current_ma,
-                             sim.pulse_width_us, step_times_s=scen.step_times_s(),
-                             frequency_hz=stim.frequency_hz,
-                             evaluation_start_s=scen.evaluation_start_s)
-  metrics = dict(scenario=scen.name, controller="optimal", backend=sim.backend,
-                 preset=config.preset, duration_s=float(t[-1]), **metrics,
-                 mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
-                 **loop_metrics(config, sim))
-  saved = dict(scenario=scen.name, description=scen.description, duration_s=scen.duration_s,
-               controller="optimal", control_period_s=float(np.min(np.diff(instants_s)))
-               if len(instants_s) > 1 else scen.duration_s, backend=sim.backend,
-               preset=config.preset, timestep_s=sim.timestep_s, integrator=sim.integrator,
-               plant=plain(plant.params), stimulation=plain(stim), sensor=plain(config.sensor),
-               seed=config.seed, run=config.to_json(), versions=versions())
-  return TrackingRun(scenario=scen, controller="optimal", backend=sim.backend,
-                     preset=config.preset, sim=sim, ref_angle_rad=ref[:, 0].copy(),
-                     ref_velocity_rad_s=ref[:, 1].copy(), sliding=sig["s"], control=sig["u"],
-                     metrics=metrics, config=saved)
+
+  def saved(sim) -> dict[str, Any]:
+    return dict(scenario=scen.name, description=scen.description, duration_s=scen.duration_s,
+                controller="optimal", control_period_s=float(np.min(np.diff(instants_s)))
+                if len(instants_s) > 1 else scen.duration_s, backend=sim.backend,
+                preset=config.preset, timestep_s=sim.timestep_s, integrator=sim.integrator,
+                plant=plain(plant.params), stimulation=plain(stim), sensor=plain(config.sensor),
+                seed=config.seed, run=config.to_json(), versions=versions())
+  return record_run(config, prepared, playback, "optimal", saved, backend=backend)

@@ -18,7 +18,7 @@ import dataclasses
 import hashlib
 import math
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from fesmj.scenarios.references import TabulatedReference
 from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, GAIT_KEYS, TrackingScenario, get_scenario
 from fesmj.stimulator import StimulationParams
 
-__all__ = ["TrackingRun", "PreparedRun", "run_tracking", "run_config_tracking",
+__all__ = ["TrackingRun", "PreparedRun", "run_tracking", "run_config_tracking", "record_run",
            "prepare_tracking", "prepare_run", "make_run_controller", "uses_plant_model",
            "loop_metrics"]
 
@@ -126,13 +126,8 @@ def run_config_tracking(config: RunConfig, *, progress: bool = False,
   """:func:`run_tracking` of a typed run configuration (:class:`fesmj.config.RunConfig`): what
   ``fesmj run`` and ``fesmj run --config`` call; ``config.json``'s ``run`` entry is ``config``."""
   prepared = prepare_run(config)
-  solver = config.solver
-  backend, record_every = solver.backend, solver.record_every
   preset, controller = config.preset, config.controller.name
   scen, ctrl, plant, stim = prepared.scenario, prepared.controller, prepared.plant, prepared.stim
-  control_steps = prepared.control_steps
-  loop = ClosedLoop(ctrl, scen.reference)
-  bar = Progress(scen.duration_s, progress)
   torque = None
   if disturbance is not None and disturbance.get("torque_nm"):
     onset = disturbance["onset_frac"] * max(scen.duration_s - 1.0, 0.0)
@@ -140,11 +135,34 @@ def run_config_tracking(config: RunConfig, *, progress: bool = False,
 
     def torque(t: float) -> float:
       return amplitude if onset <= t < onset + 1.0 else 0.0
+
+  def saved(sim: SimResult) -> dict[str, Any]:
+    return dict(_run_config(scen, controller, ctrl, sim, preset, dict(config.overrides), plant,
+                            stim, config.scenario.duration_s, config), run=config.to_json())
+  return record_run(config, prepared, ctrl, controller, saved, progress=progress,
+                    external_torque=torque, extra_metrics=ctrl.metrics)
+
+
+def record_run(config: RunConfig, prepared: "PreparedRun", source, name: str,
+               saved: Callable[[SimResult], dict[str, Any]], *, backend: str | None = None,
+               progress: bool = False, external_torque: Callable[[float], float] | None = None,
+               extra_metrics: Callable[[], dict[str, Any]] | None = None) -> TrackingRun:
+  """The run's tail, written once (``fesmj run``, and ``fesmj optimal``'s replays): ``source``
+  (a controller, or any object the loop samples) against the scenario's reference through
+  :func:`fesmj.loop.simulate.simulate`, then the reference at the recorded times, the tracking
+  metrics (:func:`fesmj.metrics.tracking_metrics`, with ``extra_metrics()``'s figures after
+  them) and the record, ``saved(sim)`` its configuration. ``name`` names the controller in the
+  metrics; ``backend`` defaults to the configuration's."""
+  scen, plant, stim = prepared.scenario, prepared.plant, prepared.stim
+  loop = ClosedLoop(source, scen.reference)
+  bar = Progress(scen.duration_s, progress)
   try:
-    sim = simulate(plant, stim, loop, duration_s=scen.duration_s, backend=backend,
-                   initial=KneeState(), control_period_steps=control_steps,
-                   record_every=record_every, progress=bar, external_torque=torque,
-                   acceleration=solver.acceleration, sensor=config.sensor, seed=config.seed)
+    sim = simulate(plant, stim, loop, duration_s=scen.duration_s,
+                   backend=config.solver.backend if backend is None else backend,
+                   initial=KneeState(), control_period_steps=prepared.control_steps,
+                   record_every=config.solver.record_every, progress=bar,
+                   external_torque=external_torque, acceleration=config.solver.acceleration,
+                   sensor=config.sensor, seed=config.seed)
   finally:
     bar.close()
   t = sim.time_s
@@ -154,15 +172,15 @@ def run_config_tracking(config: RunConfig, *, progress: bool = False,
                              sim.pulse_width_us, step_times_s=scen.step_times_s(),
                              frequency_hz=stim.frequency_hz,
                              evaluation_start_s=scen.evaluation_start_s)
-  metrics = dict(scenario=scen.name, controller=controller, backend=sim.backend, preset=preset,
-                 duration_s=float(t[-1]), **metrics, mujoco_warnings=sim.mujoco_warnings,
-                 wall_s=sim.wall_s, **loop_metrics(config, sim))
-  metrics.update(ctrl.metrics())  # a controller's own figures (the NMPC's solve times)
-  saved = dict(_run_config(scen, controller, ctrl, sim, preset, dict(config.overrides), plant,
-                           stim, config.scenario.duration_s, config), run=config.to_json())
-  return TrackingRun(scenario=scen, controller=controller, backend=sim.backend, preset=preset,
+  metrics = dict(scenario=scen.name, controller=name, backend=sim.backend,
+                 preset=config.preset, duration_s=float(t[-1]), **metrics,
+                 mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
+                 **loop_metrics(config, sim))
+  if extra_metrics is not None:
+    metrics.update(extra_metrics())  # a controller's own figures (the NMPC's solve times)
+  return TrackingRun(scenario=scen, controller=name, backend=sim.backend, preset=config.preset,
                      sim=sim, ref_angle_rad=ref[:, 0].copy(), ref_velocity_rad_s=ref[:, 1].copy(),
-                     sliding=sig["s"], control=sig["u"], metrics=metrics, config=saved)
+                     sliding=sig["s"], control=sig["u"], metrics=metrics, config=saved(sim))
 
 
 @dataclasses.dataclass(frozen=True)

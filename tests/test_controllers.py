@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import controllers
-from controllers.base import SIGN_ZERO, CoContraction, CoContractionParams, sign
+from controllers.base import (SIGN_ZERO, CoContraction, CoContractionParams, ControlContext,
+                              sign)
 from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
                                    SuperTwisting, SuperTwistingParams)
 from controllers.differentiators import FiniteDifference, LevantDifferentiator
@@ -51,7 +52,7 @@ def test_allocation_follows_paper_eqs_11_12():
 
 
 def _hosm(period_s=1e-4, **gains):
-  return PrescribedConvergence(HOSMParams(**gains), ONOFF, period_s)
+  return PrescribedConvergence(HOSMParams(**gains), ControlContext(ONOFF, period_s))
 
 
 def _feed_s(ctrl, s):
@@ -140,7 +141,7 @@ def test_super_twisting_converges_on_a_first_order_plant():
   # y' = u + d(t), |d'| <= C = 2: Levant's k1 = 1.5 sqrt(C), k2 = 1.1 C converge in finite time.
   c = 2.0
   ctrl = SuperTwisting(SuperTwistingParams(sqrt_gain=1.5 * math.sqrt(c), integral_gain=1.1 * c),
-                       ONOFF, 1e-4)
+                       ControlContext(ONOFF, 1e-4))
 
   def d(t):
     return 0.3 + 0.5 * math.sin(4.0 * t) * (c / 2.0)
@@ -152,7 +153,8 @@ def test_super_twisting_converges_on_a_first_order_plant():
 
 
 def test_boundary_layer_law_closed_form():
-  ctrl = BoundaryLayerSMC(BoundaryLayerParams(gain=0.8, boundary_layer_rad_s=2.0), ONOFF, 1e-4)
+  ctrl = BoundaryLayerSMC(BoundaryLayerParams(gain=0.8, boundary_layer_rad_s=2.0),
+                          ControlContext(ONOFF, 1e-4))
   assert _feed_s(ctrl, 1.0).u == pytest.approx(-0.4)
   assert _feed_s(ctrl, -5.0).u == pytest.approx(0.8)
   assert _feed_s(ctrl, 0.0).u == 0.0
@@ -160,7 +162,7 @@ def test_boundary_layer_law_closed_form():
 
 def test_pid_closed_form_and_anti_windup():
   p = PIDParams(proportional=1.0, integral=2.0, derivative=0.1, output_limit=1.0)
-  ctrl = PID(p, ONOFF, 1e-3)
+  ctrl = PID(p, ControlContext(ONOFF, 1e-3))
   e = 0.1  # reference 0.1 rad above the knee, still: u = -(Kp e + Ki sum(e T) + Kd 0)
   us = []
   for _ in range(100):

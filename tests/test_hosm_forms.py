@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import controllers
-from controllers.base import CoContraction, CoContractionParams
+from controllers.base import CoContraction, CoContractionParams, ControlContext
 from controllers.hosm import (HOSMForm, HOSMParams, PrescribedConvergence, convergence_curve,
                               direct_convergence_control)
 from fesmj.errors import InputError
@@ -22,7 +22,8 @@ ONOFF = CoContraction(CoContractionParams(xi_q=0.0, xi_h=0.0), STIM)
 
 
 def _direct(period_s=1e-4, allocation=ONOFF, **gains):
-  return PrescribedConvergence(HOSMParams(form=HOSMForm.DIRECT, **gains), allocation, period_s)
+  return PrescribedConvergence(HOSMParams(form=HOSMForm.DIRECT, **gains),
+                               ControlContext(allocation, period_s))
 
 
 def _feed_s(ctrl, s):
@@ -54,7 +55,7 @@ def test_direct_law_saturates_at_one():
 def test_direct_form_has_no_memory_of_u_and_integral_form_ramps():
   # The first sample (y2 = 0) of s = 0.5: direct u = -V_M at once, integral u = -T V_M.
   direct = _direct(period_s=2e-3, max_rate_per_s=0.7)
-  integral = PrescribedConvergence(HOSMParams(max_rate_per_s=0.7), ONOFF, 2e-3)
+  integral = PrescribedConvergence(HOSMParams(max_rate_per_s=0.7), ControlContext(ONOFF, 2e-3))
   assert _feed_s(direct, 0.5).u == -0.7
   assert _feed_s(integral, 0.5).u == pytest.approx(-0.7 * 2e-3, rel=1e-12)
   # Three more samples: the integral form keeps ramping, the direct form stays at -V_M.

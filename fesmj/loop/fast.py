@@ -95,12 +95,16 @@ def _cached(loop):
 class CompiledSample:
   """What a controller gives the compiled loop (its ``compiled_sample()`` method): a numba
   function ``(u, last, first, angle, velocity, ref_angle, ref_rate, law, alloc) -> (u, s, I_q,
-  I_h)`` (state u and the last sliding variable; currents in mA) and the float arrays it
-  reads. A controller without one runs the Python loop."""
+  I_h)`` (state u and the last sliding variable; currents in mA), the float arrays it reads,
+  and the pulse width (us) its commands carry: the compiled loop takes the pulse width from the
+  controller's commands, as the Python loop does (one path from ``stim.pulse_width_us`` to the
+  muscle: the stimulation, the controller's allocation, its commands). A controller without one
+  runs the Python loop."""
 
   function: object
   law: np.ndarray
   alloc: np.ndarray
+  pulse_width_us: float
 
 
 def compiled_sample(controller) -> CompiledSample | None:
@@ -166,7 +170,7 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
   stages = (pipe.di, pipe.df, pipe.stim, pipe.cmd_buf, pipe.pulse_buf, pipe.cnt, pipe.si,
             pipe.sf, pipe.angle_buf, pipe.sst, pipe.noise)
   sample = compiled_sample(controller)
-  law, alloc, pw = sample.law, sample.alloc, float(stim.pulse_width_us)
+  law, alloc, pw = sample.law, sample.alloc, float(sample.pulse_width_us)
   # Recorded rows (ceil(n_steps / record_every)), the final state, and one spare row that holds
   # the last finite state when a run stops.
   rows = np.empty((n_steps // record_every + 3, layouts.N_ROW_COLUMNS))
