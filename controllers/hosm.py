@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import math
 
 from controllers.base import Controller, allocate, register_controller, sign, sliding_variable
@@ -222,20 +223,15 @@ def hosm_sample(u, last, first, angle, velocity, ref_angle, ref_rate, law, alloc
   return u, y1, cur_q, cur_h
 
 
-_COMPILED_SAMPLE = []
-
-
+@functools.cache
 def _compiled_hosm_sample():
   """:func:`hosm_sample` and its callees compiled by numba (once per process)."""
-  if not _COMPILED_SAMPLE:
-    from fesmj.jit import compile_function
-    sign_jit = compile_function(sign)
-    curve = compile_function(convergence_curve, sign=sign_jit)
-    step = compile_function(prescribed_convergence_step, sign=sign_jit, convergence_curve=curve)
-    direct = compile_function(direct_convergence_control, sign=sign_jit,
-                              convergence_curve=curve)
-    _COMPILED_SAMPLE.append(compile_function(
-        hosm_sample, inline=True, sliding_variable=compile_function(sliding_variable),
-        prescribed_convergence_step=step, direct_convergence_control=direct,
-        allocate=compile_function(allocate)))
-  return _COMPILED_SAMPLE[0]
+  from fesmj.jit import compile_function
+  sign_jit = compile_function(sign)
+  curve = compile_function(convergence_curve, sign=sign_jit)
+  step = compile_function(prescribed_convergence_step, sign=sign_jit, convergence_curve=curve)
+  direct = compile_function(direct_convergence_control, sign=sign_jit, convergence_curve=curve)
+  return compile_function(
+      hosm_sample, inline=True, sliding_variable=compile_function(sliding_variable),
+      prescribed_convergence_step=step, direct_convergence_control=direct,
+      allocate=compile_function(allocate))

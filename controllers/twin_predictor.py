@@ -29,6 +29,7 @@ May use: :mod:`fesmj.layouts`, :mod:`fesmj.loop.fast_kernel`, :mod:`fesmj.plant.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -88,8 +89,6 @@ def roll(x0, t0, t1, h, times, cur_q, cur_h, delay_q, delay_h, pw, pulse_train, 
   return rhs(x, uq, aq, uh, ah, p)[5]
 
 
-_COMPILED = []
-
 
 @documented
 @dataclasses.dataclass(frozen=True)
@@ -115,15 +114,14 @@ class ObserverParams:
     validate_fields(self)
 
 
+@functools.cache
 def _compiled_roll():
   """:func:`roll` compiled with the compiled loop's twin kernel (once per process)."""
-  if not _COMPILED:
-    from fesmj.jit import compile_function
-    from fesmj.loop import fast_kernel
-    inputs = compile_function(_inputs, recruited_fraction=fast_kernel.recruited_fraction)
-    _COMPILED.append(compile_function(roll, _inputs=inputs, rk4_step=fast_kernel.rk4_step,
-                                      rhs=fast_kernel.rhs))
-  return _COMPILED[0]
+  from fesmj.jit import compile_function
+  from fesmj.loop import fast_kernel
+  inputs = compile_function(_inputs, recruited_fraction=fast_kernel.recruited_fraction)
+  return compile_function(roll, _inputs=inputs, rk4_step=fast_kernel.rk4_step,
+                          rhs=fast_kernel.rhs)
 
 
 class TwinPredictor:

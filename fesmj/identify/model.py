@@ -26,6 +26,7 @@ May use: :mod:`fesmj.loop`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`, :mod:`f
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -147,20 +148,13 @@ def _deliver_all(i_q, i_h, pw, h, di, df, stim, cmd_buf, pulse_buf, cnt, out):
     out[k, 0], out[k, 1], out[k, 2], out[k, 3] = u[0], u[1], u[2], u[3]
 
 
-_LOOP = []
-
-
+@functools.cache
 def _delivery_loop():
   """:func:`_deliver_all` compiled around the compiled loop's own ``deliver`` (the same source,
-  :mod:`fesmj.loop.fast_kernel`), or in Python without numba."""
-  if not _LOOP:
-    try:
-      from fesmj.jit import compile_function
-      from fesmj.loop import fast_kernel
-      _LOOP.append(compile_function(_deliver_all, deliver=fast_kernel.deliver))
-    except ImportError:
-      _LOOP.append(_deliver_all)
-  return _LOOP[0]
+  :mod:`fesmj.loop.fast_kernel`), once per process."""
+  from fesmj.jit import compile_function
+  from fesmj.loop import fast_kernel
+  return compile_function(_deliver_all, deliver=fast_kernel.deliver)
 
 
 def _isometric_torque(recording, config) -> np.ndarray:

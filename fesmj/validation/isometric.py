@@ -17,6 +17,7 @@ May use: :mod:`fesmj.jit`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`, :mod:`fe
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -94,20 +95,14 @@ def _integrate(u, alpha, h, f0, k0, ks, lc0, model, mu_min, t_fat, t_rec, out):
   return out
 
 
-_COMPILED = []
-
-
+@functools.cache
 def _integrator():
-  if not _COMPILED:
-    try:
-      from fesmj.jit import compile_function
-      rates = compile_function(contractile_rates)
-      fatigue = compile_function(fatigue_rate)
-      _COMPILED.append(compile_function(_integrate, contractile_rates=rates,
-                                        fatigue_rate=fatigue))
-    except ImportError:  # no numba: the same function in Python
-      _COMPILED.append(_integrate)
-  return _COMPILED[0]
+  """:func:`_integrate` compiled around the muscle's own compiled laws (compiled once, in
+  :mod:`fesmj.plant.compiled_kernels`), once per process."""
+  from fesmj.jit import compile_function
+  from fesmj.plant import compiled_kernels
+  return compile_function(_integrate, contractile_rates=compiled_kernels.contractile_rates_jit,
+                          fatigue_rate=compiled_kernels.fatigue_rate_jit)
 
 
 def isometric_force(muscle: MuscleParams, u: np.ndarray, alpha: np.ndarray,
