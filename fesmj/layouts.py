@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["STATE_NAMES", "N_STATE", "PLANT_LAYOUT", "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus",
+__all__ = ["STATE_NAMES", "N_STATE", "STATE_IN_MUJOCO", "STATE_SOURCES", "PLANT_LAYOUT", "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus",
            "pack_plant"]
 
 #: Names of the analytic state vector's entries, in order (paper section II-C): contractile
@@ -29,6 +29,17 @@ __all__ = ["STATE_NAMES", "N_STATE", "PLANT_LAYOUT", "ROW_LAYOUT", "N_ROW_COLUMN
 #: hamstrings (:class:`fesmj.plant.params.FatigueParams`, a fesmj extension).
 STATE_NAMES = ("k_q", "k_h", "F_q", "F_h", "theta", "omega", "phi_q", "phi_h")
 N_STATE = len(STATE_NAMES)
+
+#: Where each state of :data:`STATE_NAMES` lives in MuJoCo's mjData: ``("act", muscle,
+#: slot)`` (muscle 0 the quadriceps, 1 the hamstrings; slot a name of
+#: :data:`fesmj.plant.params.ACT_SLOTS`, the actuator's activation states in ``act`` order) or
+#: ``("qpos",)``, ``("qvel",)`` for the knee hinge. Read by :meth:`fesmj.plant.model.Plant.
+#: state_addresses`, which the MuJoCo stepper and the compiled loop read the state through.
+STATE_IN_MUJOCO = (("act", 0, "stiffness"), ("act", 1, "stiffness"), ("act", 0, "force"),
+                   ("act", 1, "force"), ("qpos",), ("qvel",), ("act", 0, "fatigue"),
+                   ("act", 1, "fatigue"))
+#: The arrays of mjData :meth:`fesmj.plant.model.Plant.state_addresses` codes (0, 1, 2).
+STATE_SOURCES = ("act", "qpos", "qvel")
 
 #: Record path (in :class:`fesmj.plant.params.PlantParams`) of each slot of the packed plant vector.
 PLANT_LAYOUT = (

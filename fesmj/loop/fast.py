@@ -167,10 +167,10 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
   ref = np.empty((n_ctrl, 2))
   for k, n in enumerate(control_steps):
     ref[k] = reference(int(n) * h)
-  stages = (pipe.di, pipe.df, pipe.stim, pipe.cmd_buf, pipe.pulse_buf, pipe.cnt, pipe.si,
-            pipe.sf, pipe.angle_buf, pipe.sst, pipe.noise)
+  delivery = (pipe.di, pipe.df, pipe.stim, pipe.cmd_buf, pipe.pulse_buf, pipe.cnt)
+  sensor = (pipe.si, pipe.sf, pipe.angle_buf, pipe.sst, pipe.noise)
   sample = compiled_sample(controller)
-  law, alloc, pw = sample.law, sample.alloc, float(sample.pulse_width_us)
+  control = (ref, sample.law, sample.alloc, float(sample.pulse_width_us))
   # Recorded rows (ceil(n_steps / record_every)), the final state, and one spare row that holds
   # the last finite state when a run stops.
   rows = np.empty((n_steps // record_every + 3, layouts.N_ROW_COLUMNS))
@@ -198,9 +198,9 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
     start = time.perf_counter()
     loop = _cached(mujoco_loop)
     with callbacks, passive:
-      status, n_rows, n_at = loop(
-          mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
-          d.userdata, clock, ints, h, ref, law, alloc, pw, *stages, rows, log)
+      mj = (mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
+            d.userdata, clock, plant.state_addresses())
+      status, n_rows, n_at = loop(mj, ints, h, control, delivery, sensor, rows, log)
     wall = time.perf_counter() - start
     result = build_result(rows[:n_rows], plant, Backend.MUJOCO, wall, stepper.warnings(),
                           clipped_commands=pipe.clipped_commands, pulses=pipe.pulses)
@@ -209,10 +209,10 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
     lo, hi = plant.params.range_rad
     loop = _cached(twin_loop)
     start = time.perf_counter()
-    status, n_rows, n_at = loop(
-        np.array(initial.as_vector(), dtype=float), ints, h, ref, law, alloc, pw, *stages,
-        np.array(pack_plant(plant.params)), method is TwinMethod.RK4,
-        method is TwinMethod.EULER_IMPLICIT_DAMPING, lo, hi, rows, log)
+    twin = (np.array(pack_plant(plant.params)), method is TwinMethod.RK4,
+            method is TwinMethod.EULER_IMPLICIT_DAMPING, lo, hi)
+    status, n_rows, n_at = loop(np.array(initial.as_vector(), dtype=float), ints, h, control,
+                                delivery, sensor, twin, rows, log)
     wall = time.perf_counter() - start
     result = build_result(rows[:n_rows], plant, Backend.ANALYTIC, wall, {},
                           clipped_commands=pipe.clipped_commands, pulses=pipe.pulses)

@@ -30,13 +30,11 @@ from fesmj.plant import muscle as _muscle
 from fesmj.plant import passive as _passive
 from fesmj.twin import kernel as _twin
 from fesmj.jit import compile_function as _compiled
-from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS
-from fesmj.layouts import (DEL_CONTROL_ON_PULSES, DEL_FREQUENCY, INT_ACT_H, INT_ACT_Q, N_STATE,
-                           INT_ACTUATOR_H, INT_ACTUATOR_Q, INT_CONTROL_STEPS, INT_DOF,
-                           INT_N_STEPS, INT_QPOS, INT_RECORD_EVERY, ROW_ANGLE_MEASURED,
-                           ROW_CURRENT_H, ROW_CURRENT_Q, ROW_INPUTS, ROW_PULSE_WIDTH, ROW_STATE,
-                           ROW_TIME, ROW_VELOCITY_ESTIMATED, STATUS_BAD_COMMAND,
-                           STATUS_DIVERGED, STATUS_LEFT_RANGE, STATUS_OK)
+from fesmj.layouts import (DEL_CONTROL_ON_PULSES, DEL_FREQUENCY, INT_ACTUATOR_H, INT_ACTUATOR_Q,
+                           INT_CONTROL_STEPS, INT_N_STEPS, INT_RECORD_EVERY, N_STATE,
+                           ROW_ANGLE_MEASURED, ROW_CURRENT_H, ROW_CURRENT_Q, ROW_INPUTS,
+                           ROW_PULSE_WIDTH, ROW_STATE, ROW_TIME, ROW_VELOCITY_ESTIMATED,
+                           STATUS_BAD_COMMAND, STATUS_DIVERGED, STATUS_LEFT_RANGE, STATUS_OK)
 
 # The Python path's own functions, compiled (no copies): the stimulator...
 recruited_fraction = _compiled(_stimulator.recruited_fraction)
@@ -95,13 +93,35 @@ def write_row(row, t, x, out, measured):
   row[ROW_ANGLE_MEASURED], row[ROW_VELOCITY_ESTIMATED] = measured[0], measured[1]
 
 
-def _before_step(n, h, cps, rec_every, x, k, u, last, cur_q, cur_h, ref, law, alloc, pw, di, df,
-                 stim, cmd_buf, pulse_buf, cnt, si, sf, angle_buf, sst, noise, rows, r, log):
+@_inline
+def read_state(x, act, qpos, qvel, where):
+  """x[i] from mjData where state i lives (``where``: fesmj.plant.model.Plant.state_addresses,
+  the array 0 act, 1 qpos, 2 qvel, and the index), for every state of fesmj.layouts."""
+  for i in range(N_STATE):
+    source, index = where[i, 0], where[i, 1]
+    if source == 0:
+      x[i] = act[index]
+    elif source == 1:
+      x[i] = qpos[index]
+    else:
+      x[i] = qvel[index]
+
+
+def _before_step(n, h, ints, x, at, held, control, delivery, sensor, rows, log):
   """The loop's work before the physics step n (fesmj.loop.delivery's order): the sensor; at a
-  control instant a controller sample (logged, k the sample index); the delivery stage; every
-  rec_every steps a recorded row. Returns (ok, k, u, s, I_q, I_h, out, measured, rows written);
-  ok False: a non-finite command. ``control_sample`` is the controller's compiled sample (bound
-  by :func:`loops_for`)."""
+  control instant a controller sample (logged); the delivery stage; every record_every steps a
+  recorded row. Packed arguments (the loops hold them as tuples): ``at`` = (k, r) the next
+  controller sample and recorded row; ``held`` = (u, s, I_q, I_h) the controller's last
+  output; ``control`` = (ref, law, alloc, pw); ``delivery`` and ``sensor`` the stages' arrays
+  (fesmj.loop.delivery.make_pipeline). Returns (ok, at, held, out, measured); ok False: a
+  non-finite command. ``control_sample`` is the controller's compiled sample (bound by
+  :func:`loops_for`)."""
+  k, r = at
+  u, last, cur_q, cur_h = held
+  ref, law, alloc, pw = control
+  di, df, stim, cmd_buf, pulse_buf, cnt = delivery
+  si, sf, angle_buf, sst, noise = sensor
+  cps, rec_every = ints[INT_CONTROL_STEPS], ints[INT_RECORD_EVERY]
   t = n * h
   ok = True
   measured = sense(n, x[4], x[5], si, sf, angle_buf, sst, noise)
@@ -115,7 +135,7 @@ def _before_step(n, h, cps, rec_every, x, k, u, last, cur_q, cur_h, ref, law, al
   if ok and n % rec_every == 0:
     write_row(rows[r], t, x, out, measured)
     r += 1
-  return ok, k, u, last, cur_q, cur_h, out, measured, r
+  return ok, (k, r), (u, last, cur_q, cur_h), out, measured
 
 
 @intrinsic
@@ -142,64 +162,62 @@ def word_at(typingctx, address):
   return types.CPointer(types.int64)(types.int64), codegen
 
 
-def _mujoco_loop(step_address, m_address, d_address, qpos, qvel, act, ctrl, userdata,
-                 time_view, ints, h, ref, law, alloc, pw, di, df, stim, cmd_buf, pulse_buf, cnt,
-                 si, sf, angle_buf, sst, noise, rows, log):
-  """Returns (status, rows written, step index), status a fesmj.layouts.LoopStatus value (OK,
-  DIVERGED, BAD_COMMAND); on DIVERGED, rows[rows written] holds the last finite state."""
-  qadr, dadr, aq, ah = ints[INT_QPOS], ints[INT_DOF], ints[INT_ACT_Q], ints[INT_ACT_H]
+def _mujoco_loop(mj, ints, h, control, delivery, sensor, rows, log):
+  """MuJoCo's loop. ``mj`` = (mj_step's address, the mjModel's and mjData's addresses, the
+  mjData arrays qpos, qvel, act, ctrl, userdata, a view of its time, and the state's addresses
+  there, fesmj.plant.model.Plant.state_addresses); ``control``, ``delivery``, ``sensor`` as
+  :func:`_before_step` takes them. Returns (status, rows written, step index), status a
+  fesmj.layouts.LoopStatus value (OK, DIVERGED, BAD_COMMAND); on DIVERGED, rows[rows written]
+  holds the last finite state."""
+  step_address, m_address, d_address, qpos, qvel, act, ctrl, userdata, time_view, where = mj
   iq, ih = ints[INT_ACTUATOR_Q], ints[INT_ACTUATOR_H]
-  n_steps, cps, rec_every = ints[INT_N_STEPS], ints[INT_CONTROL_STEPS], ints[INT_RECORD_EVERY]
-  x = np.array([act[aq + ACT_STIFFNESS], act[ah + ACT_STIFFNESS], act[aq + ACT_FORCE],
-                act[ah + ACT_FORCE], qpos[qadr], qvel[dadr], act[aq + ACT_FATIGUE],
-                act[ah + ACT_FATIGUE]])
+  n_steps = ints[INT_N_STEPS]
+  x = np.empty(N_STATE)
+  read_state(x, act, qpos, qvel, where)
   nxt = np.empty(N_STATE)
-  u = last = cur_q = cur_h = 0.0
+  held = (0.0, 0.0, 0.0, 0.0)
   out = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
   measured = (0.0, 0.0)
-  r = k = 0
+  at = (0, 0)
   for n in range(n_steps):
-    ok, k, u, last, cur_q, cur_h, out, measured, r = before_step(
-        n, h, cps, rec_every, x, k, u, last, cur_q, cur_h, ref, law, alloc, pw, di, df, stim,
-        cmd_buf, pulse_buf, cnt, si, sf, angle_buf, sst, noise, rows, r, log)
+    ok, at, held, out, measured = before_step(n, h, ints, x, at, held, control, delivery,
+                                              sensor, rows, log)
     if not ok:
-      return STATUS_BAD_COMMAND, r, n
+      return STATUS_BAD_COMMAND, at[1], n
     userdata[iq], ctrl[iq], userdata[ih], ctrl[ih] = out[0], out[1], out[2], out[3]
     call_step(step_address, m_address, d_address)
-    nxt[0], nxt[1] = act[aq + ACT_STIFFNESS], act[ah + ACT_STIFFNESS]
-    nxt[2], nxt[3] = act[aq + ACT_FORCE], act[ah + ACT_FORCE]
-    nxt[4], nxt[5] = qpos[qadr], qvel[dadr]
-    nxt[6], nxt[7] = act[aq + ACT_FATIGUE], act[ah + ACT_FATIGUE]
+    read_state(nxt, act, qpos, qvel, where)
     # MuJoCo resets mjData (time back to 0) when it meets a bad state: as MujocoStepper.
     ok = abs(time_view[0] - (n + 1) * h) < 0.5 * h
     for i in range(N_STATE):
       ok = ok and math.isfinite(nxt[i])
     if not ok:
-      write_row(rows[r], n * h, x, out, measured)
-      return STATUS_DIVERGED, r, n
+      write_row(rows[at[1]], n * h, x, out, measured)
+      return STATUS_DIVERGED, at[1], n
     x[:] = nxt
-  write_row(rows[r], n_steps * h, x, out, measured)
-  return STATUS_OK, r + 1, n_steps
+  write_row(rows[at[1]], n_steps * h, x, out, measured)
+  return STATUS_OK, at[1] + 1, n_steps
 
 
-def _twin_loop(x_init, ints, h, ref, law, alloc, pw, di, df, stim, cmd_buf, pulse_buf, cnt, si,
-               sf, angle_buf, sst, noise, packed, rk4, implicit_damping, lo, hi, rows, log):
-  """The twin's loop (fesmj.loop.simulate with fesmj.loop.steppers.TwinStepper): RK4 if
-  ``rk4``, else MuJoCo's semi-implicit Euler with the damping implicit or not
-  (fesmj.loop.steppers.TwinMethod). ``packed``: the plant in fesmj.layouts.PLANT_LAYOUT.
-  Returns (status, rows written, step index), status a fesmj.layouts.LoopStatus value; on
-  DIVERGED and LEFT_RANGE rows[rows written] holds the state (LEFT_RANGE: the state outside the
-  range, at t + h)."""
-  n_steps, cps, rec_every = ints[INT_N_STEPS], ints[INT_CONTROL_STEPS], ints[INT_RECORD_EVERY]
+def _twin_loop(x_init, ints, h, control, delivery, sensor, twin, rows, log):
+  """The twin's loop (fesmj.loop.simulate with fesmj.loop.steppers.TwinStepper). ``twin`` =
+  (the plant in fesmj.layouts.PLANT_LAYOUT, rk4, implicit_damping, lo, hi): RK4 if ``rk4``,
+  else MuJoCo's semi-implicit Euler with the damping implicit or not
+  (fesmj.loop.steppers.TwinMethod), the joint range [lo, hi] (rad); ``control``, ``delivery``,
+  ``sensor`` as :func:`_before_step` takes them. Returns (status, rows written, step index),
+  status a fesmj.layouts.LoopStatus value; on DIVERGED and LEFT_RANGE rows[rows written] holds
+  the state (LEFT_RANGE: the state outside the range, at t + h)."""
+  packed, rk4, implicit_damping, lo, hi = twin
+  n_steps = ints[INT_N_STEPS]
   x = x_init.copy()
-  u = last = cur_q = cur_h = 0.0
+  held = (0.0, 0.0, 0.0, 0.0)
   out = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
   measured = (0.0, 0.0)
-  r = k = 0
+  at = (0, 0)
   for n in range(n_steps):
-    ok, k, u, last, cur_q, cur_h, out, measured, r = before_step(
-        n, h, cps, rec_every, x, k, u, last, cur_q, cur_h, ref, law, alloc, pw, di, df, stim,
-        cmd_buf, pulse_buf, cnt, si, sf, angle_buf, sst, noise, rows, r, log)
+    ok, at, held, out, measured = before_step(n, h, ints, x, at, held, control, delivery,
+                                              sensor, rows, log)
+    r = at[1]
     if not ok:
       return STATUS_BAD_COMMAND, r, n
     if rk4:

@@ -17,7 +17,6 @@ from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
 from fesmj.loop.results import KneeState
 from fesmj.plant.model import Plant
-from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS
 from fesmj.twin import kernel as twin_kernel
 
 __all__ = ["TwinMethod"]
@@ -32,24 +31,19 @@ class MujocoStepper:
     self.d = mujoco.MjData(m)
     d = self.d
     mujoco.mj_resetDataKeyframe(m, d, m.key("rest").id)
-    d.qpos[plant.qpos_adr] = initial.angle_rad
-    d.qvel[plant.dof_adr] = initial.velocity_rad_s
-    for j, adr in enumerate(plant.act_adr):
-      d.act[adr + ACT_STIFFNESS] = initial.stiffness_n_per_m[j]
-      d.act[adr + ACT_FATIGUE] = 1.0 - initial.fitness[j]
-      d.act[adr + ACT_FORCE] = initial.force_n[j]
+    self._where = [(int(a), int(b)) for a, b in plant.state_addresses()]
+    arrays = (d.act, d.qpos, d.qvel)
+    for (source, index), value in zip(self._where, initial.as_vector()):
+      arrays[source][index] = value
     self._iq, self._ih = plant.actuator_ids
-    self._aq, self._ah = plant.act_adr
     self._steps = 0
     self._h = m.opt.timestep
 
   def state(self) -> list[float]:
-    d, aq, ah = self.d, self._aq, self._ah
-    act = d.act
-    k, mu, f = ACT_STIFFNESS, ACT_FATIGUE, ACT_FORCE
-    return [float(act[aq + k]), float(act[ah + k]), float(act[aq + f]), float(act[ah + f]),
-            float(d.qpos[self.plant.qpos_adr]), float(d.qvel[self.plant.dof_adr]),
-            float(act[aq + mu]), float(act[ah + mu])]
+    """The state in :data:`fesmj.layouts.STATE_NAMES` order, read where it lives in mjData
+    (:meth:`fesmj.plant.model.Plant.state_addresses`)."""
+    arrays = (self.d.act, self.d.qpos, self.d.qvel)
+    return [float(arrays[source][index]) for source, index in self._where]
 
   def step(self, u: Sequence[float]) -> bool:
     d = self.d

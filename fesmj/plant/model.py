@@ -5,8 +5,9 @@ muscle constants. :func:`read_plant_params` reads a compiled model by name into 
 :class:`~fesmj.plant.params.PlantParams`; :func:`load_plant` applies a preset and overrides through
 ``mujoco.MjSpec`` by name, compiles, and checks that reading back gives what was asked.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.callback_state`, :mod:`fesmj.plant.params`,
-:mod:`fesmj.presets`, mujoco, numpy.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts` (where the state lives in mjData),
+:mod:`fesmj.plant.callback_state`, :mod:`fesmj.plant.params`, :mod:`fesmj.presets`, mujoco,
+numpy.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from fesmj.plant.callback_state import callbacks_suspended
 from fesmj.errors import InputError
+from fesmj.layouts import STATE_IN_MUJOCO, STATE_SOURCES
 from fesmj.plant.params import (ACT_SLOTS, BODY_PRESETS, Geometry, JointParams, MuscleParams,
                                 PassiveMoment, PlantParams, ShankBody)
 
@@ -98,6 +100,19 @@ class Plant:
   @property
   def timestep_s(self) -> float:
     return float(self.model.opt.timestep)
+
+  def state_addresses(self) -> np.ndarray:
+    """(N_STATE, 2) int64: for each state of :data:`fesmj.layouts.STATE_NAMES`, the mjData
+    array it lives in (an index of :data:`fesmj.layouts.STATE_SOURCES`: 0 ``act``, 1 ``qpos``,
+    2 ``qvel``) and its index there, from :data:`fesmj.layouts.STATE_IN_MUJOCO`."""
+    rows = []
+    for where in STATE_IN_MUJOCO:
+      if where[0] == "act":
+        rows.append((0, self.act_adr[where[1]] + ACT_SLOTS.index(where[2])))
+      else:
+        rows.append((STATE_SOURCES.index(where[0]),
+                     self.qpos_adr if where[0] == "qpos" else self.dof_adr))
+    return np.array(rows, dtype=np.int64)
 
   @property
   def integrator(self) -> str:
