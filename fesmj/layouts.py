@@ -20,8 +20,8 @@ from __future__ import annotations
 
 import enum
 
-__all__ = ["STATE_NAMES", "N_STATE", "STATE_IN_MUJOCO", "STATE_SOURCES", "PLANT_LAYOUT", "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus",
-           "pack_plant"]
+__all__ = ["STATE_NAMES", "N_STATE", "STATE_IN_MUJOCO", "STATE_SOURCES", "PLANT_LAYOUT",
+           "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus", "pack_plant"]
 
 #: Names of the analytic state vector's entries, in order (paper section II-C): contractile
 #: stiffness (N/m) and force (N) of quadriceps and hamstrings, knee flexion (rad), its rate
