@@ -107,6 +107,14 @@ def read_state(x, act, qpos, qvel, where):
       x[i] = qvel[index]
 
 
+@_inline
+def loop_start():
+  """What :func:`_before_step` carries from step to step, before the first: (held, out,
+  measured, at): no controller output yet, nothing delivered, nothing measured, the first
+  sample and row next."""
+  return (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0), (0.0, 0.0), (0, 0)
+
+
 def _before_step(n, h, ints, x, at, held, control, delivery, sensor, rows, log):
   """The loop's work before the physics step n (fesmj.loop.delivery's order): the sensor; at a
   control instant a controller sample (logged); the delivery stage; every record_every steps a
@@ -175,10 +183,7 @@ def _mujoco_loop(mj, ints, h, control, delivery, sensor, rows, log):
   x = np.empty(N_STATE)
   read_state(x, act, qpos, qvel, where)
   nxt = np.empty(N_STATE)
-  held = (0.0, 0.0, 0.0, 0.0)
-  out = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-  measured = (0.0, 0.0)
-  at = (0, 0)
+  held, out, measured, at = loop_start()
   for n in range(n_steps):
     ok, at, held, out, measured = before_step(n, h, ints, x, at, held, control, delivery,
                                               sensor, rows, log)
@@ -210,10 +215,7 @@ def _twin_loop(x_init, ints, h, control, delivery, sensor, twin, rows, log):
   packed, rk4, implicit_damping, lo, hi = twin
   n_steps = ints[INT_N_STEPS]
   x = x_init.copy()
-  held = (0.0, 0.0, 0.0, 0.0)
-  out = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-  measured = (0.0, 0.0)
-  at = (0, 0)
+  held, out, measured, at = loop_start()
   for n in range(n_steps):
     ok, at, held, out, measured = before_step(n, h, ints, x, at, held, control, delivery,
                                               sensor, rows, log)
