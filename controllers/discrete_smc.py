@@ -53,7 +53,7 @@ import dataclasses
 from controllers.base import (Controller, ControlSignals, register_controller, sign,
                               sliding_variable)
 from controllers.hosm import ConvergenceGains, convergence_curve
-from controllers.twin_predictor import ObserverParams, TwinPredictor
+from controllers.twin_predictor import OMEGA, THETA, ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.records import documented, quantity, validate_fields
 
@@ -149,8 +149,8 @@ class ImplicitSMC(Controller):
     def sigma(u: float) -> float:
       cmd = self.allocation(u)
       x, acc = pred.predict(t_h, held=(cmd.current_q_ma, cmd.current_h_ma), x0=x_e, t0=t_e)
-      s = sliding_variable(float(x[4]), float(x[5]), ref, ref_rate, p.slope_per_s)
-      ds = (ref_acc - float(acc)) + p.slope_per_s * (ref_rate - float(x[5]))
+      s = sliding_variable(float(x[THETA]), float(x[OMEGA]), ref, ref_rate, p.slope_per_s)
+      ds = (ref_acc - float(acc)) + p.slope_per_s * (ref_rate - float(x[OMEGA]))
       return ds - convergence_curve(s, p.convergence_gain, p.exponent)
 
     u = implicit_selection(sigma, p.max_control, p.bisection_steps)

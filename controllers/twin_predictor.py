@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from fesmj.layouts import pack_plant
+from fesmj.layouts import N_STATE, STATE_NAMES, pack_plant
 from fesmj.plant.params import PlantParams
 from fesmj.records import documented, quantity, validate_fields
 from fesmj.stimulator import StimulationMode, StimulationParams
@@ -47,11 +47,16 @@ __all__ = ["TwinPredictor", "ObserverParams", "MODEL_STEP_S"]
 #: analytic backend within 0.004 deg over 2 s of the clinical steps,
 #: tests/test_pulse_controllers.py).
 MODEL_STEP_S = 1e-4
+#: The knee angle's and velocity's places in the twin's state (fesmj.layouts.STATE_NAMES).
+THETA, OMEGA = STATE_NAMES.index("theta"), STATE_NAMES.index("omega")
 
 
-def _inputs(t, times, cur, delay, pw, pulse_train, pulse_active, u_c, u_r, thr, sat, smooth):
+def _inputs(t, times, cur, delay, stage):
   """(u_ch, alpha) of one muscle at time t from the commands (times, cur) it feels ``delay``
-  after they were sent (module docstring)."""
+  after they were sent (module docstring); ``stage`` = (pulse width us, pulse_train,
+  pulse_active s, U_c, U_r, threshold uC, saturation uC, smoothstep): the stimulator's
+  (:attr:`TwinPredictor.stage`)."""
+  pw, pulse_train, pulse_active, u_c, u_r, thr, sat, smooth = stage
   tau = t - delay
   j = -1
   for i in range(times.shape[0]):
@@ -65,28 +70,27 @@ def _inputs(t, times, cur, delay, pw, pulse_train, pulse_active, u_c, u_r, thr, 
   return u_c, alpha
 
 
-def roll(x0, t0, t1, h, times, cur_q, cur_h, delay_q, delay_h, pw, pulse_train, pulse_active,
-         u_c, u_r, thr, sat, smooth, p, out):
+def roll(x0, t0, t1, h, commands, delays, stage, p, out):
   """Integrates the twin from x0 at t0 to t1 (steps of about h, inputs held over each step)
-  under the commands (times, cur_q, cur_h) and writes the final state into ``out`` (8,);
-  returns the angular acceleration (rad/s^2) at t1."""
+  under the ``commands`` (times s, I_q mA, I_h mA), each muscle feeling them its ``delays``
+  (s, s) later through the ``stage`` of :func:`_inputs`, and writes the final state into
+  ``out`` (N_STATE,); returns the angular acceleration (rad/s^2) at t1."""
+  times, cur_q, cur_h = commands
+  delay_q, delay_h = delays
   n = max(1, int(math.floor((t1 - t0) / h + 0.5)))
   step = (t1 - t0) / n
-  x = (x0[0], x0[1], x0[2], x0[3], x0[4], x0[5], x0[6], x0[7])
+  for i in range(N_STATE):
+    out[i] = x0[i]
   for k in range(n):
     t = t0 + k * step
-    uq, aq = _inputs(t, times, cur_q, delay_q, pw, pulse_train, pulse_active, u_c, u_r, thr,
-                     sat, smooth)
-    uh, ah = _inputs(t, times, cur_h, delay_h, pw, pulse_train, pulse_active, u_c, u_r, thr,
-                     sat, smooth)
-    x = rk4_step(x, uq, aq, uh, ah, step, p)
-  for i in range(8):
-    out[i] = x[i]
-  uq, aq = _inputs(t1, times, cur_q, delay_q, pw, pulse_train, pulse_active, u_c, u_r, thr,
-                   sat, smooth)
-  uh, ah = _inputs(t1, times, cur_h, delay_h, pw, pulse_train, pulse_active, u_c, u_r, thr,
-                   sat, smooth)
-  return rhs(x, uq, aq, uh, ah, p)[5]
+    uq, aq = _inputs(t, times, cur_q, delay_q, stage)
+    uh, ah = _inputs(t, times, cur_h, delay_h, stage)
+    nxt = rk4_step(out, uq, aq, uh, ah, step, p)
+    for i in range(N_STATE):
+      out[i] = nxt[i]
+  uq, aq = _inputs(t1, times, cur_q, delay_q, stage)
+  uh, ah = _inputs(t1, times, cur_h, delay_h, stage)
+  return rhs(out, uq, aq, uh, ah, p)[OMEGA]
 
 
 
@@ -156,10 +160,11 @@ class TwinPredictor:
     else:
       self.ceiling_ma = min(float(device.current_max_ma), float(stim.max_current_ma))
       self.grid_ma = float(device.current_step_ma)
-    self.stim_args = (self.pulse_train, self.pulse_active_s, float(stim.contraction_rate_per_s),
-                      float(stim.relaxation_rate_per_s), float(stim.threshold_charge_uc),
-                      float(stim.saturation_charge_uc),
-                      stim.recruitment.value == "smoothstep")
+    #: What :func:`_inputs` reads of the stimulator (its ``stage``).
+    self.stage = (self.pw, self.pulse_train, self.pulse_active_s,
+                  float(stim.contraction_rate_per_s), float(stim.relaxation_rate_per_s),
+                  float(stim.threshold_charge_uc), float(stim.saturation_charge_uc),
+                  stim.recruitment.value == "smoothstep")
     self.observer_gain = float(observer_gain)
     self.velocity_gain_per_s = float(velocity_gain_per_s)
     self.measurement_age_s = float(measurement_age_s)
@@ -178,9 +183,10 @@ class TwinPredictor:
   def compile(self) -> None:
     """Compiles the rollout now (numba compiles a function at its first call): a controller
     that times its pulses calls this before the run, so that no pulse pays for it."""
-    out = np.empty(8)
-    self._roll(np.zeros(8), 0.0, MODEL_STEP_S, MODEL_STEP_S, np.zeros(1), np.zeros(1),
-               np.zeros(1), self.delay_q, self.delay_h, self.pw, *self.stim_args, self.p, out)
+    out = np.empty(N_STATE)
+    self._roll(np.zeros(N_STATE), 0.0, MODEL_STEP_S, MODEL_STEP_S,
+               (np.zeros(1), np.zeros(1), np.zeros(1)), (self.delay_q, self.delay_h),
+               self.stage, self.p, out)
 
   def reset(self) -> None:
     self.x = None
@@ -212,17 +218,18 @@ class TwinPredictor:
     """Advances the twin to ``time_s`` under the commands sent and corrects it with the
     measured angle. The first call starts the twin at rest at the measured angle."""
     if self.x is None:
-      self.x = np.array([0.0, 0.0, 0.0, 0.0, angle_rad, velocity_rad_s, 0.0, 0.0])
+      self.x = np.zeros(N_STATE)  # at rest: no stiffness, force or fatigue
+      self.x[THETA], self.x[OMEGA] = angle_rad, velocity_rad_s
       self.time_s = time_s
     elif time_s > self.time_s:
       self._advance(time_s)
     # The twin's angle when the measurement was taken, measurement_age_s ago (a first-order
     # step back along the twin's velocity: the age is a fraction of a pulse period).
-    seen = self.x[4] - self.measurement_age_s * self.x[5]
+    seen = self.x[THETA] - self.measurement_age_s * self.x[OMEGA]
     residual = angle_rad - seen
-    self.x[4] += self.observer_gain * residual
-    self.x[5] += self.velocity_gain_per_s * residual
-    self.angle_rad = float(self.x[4])
+    self.x[THETA] += self.observer_gain * residual
+    self.x[OMEGA] += self.velocity_gain_per_s * residual
+    self.angle_rad = float(self.x[THETA])
 
   def send(self, time_s: float, current_q_ma: float, current_h_ma: float) -> None:
     """Records the command sent at ``time_s`` (as the device will deliver it)."""
@@ -238,9 +245,9 @@ class TwinPredictor:
 
   def _advance(self, time_s: float) -> None:
     times, cq, ch = self._arrays()
-    out = np.empty(8)
-    self._roll(self.x, self.time_s, time_s, MODEL_STEP_S, times, cq, ch, self.delay_q,
-               self.delay_h, self.pw, *self.stim_args, self.p, out)
+    out = np.empty(N_STATE)
+    self._roll(self.x, self.time_s, time_s, MODEL_STEP_S, (times, cq, ch),
+               (self.delay_q, self.delay_h), self.stage, self.p, out)
     self.x, self.time_s = out, time_s
 
   def predict(self, t1: float, held=None, x0=None, t0=None) -> tuple[np.ndarray, float]:
@@ -253,9 +260,9 @@ class TwinPredictor:
       n = int(math.ceil((t1 - self.time_s) / self.period_s)) + 1
       extra = [(self.time_s + k * self.period_s, q, h) for k in range(n)]
     times, cq, ch = self._arrays(extra)
-    out = np.empty(8)
+    out = np.empty(N_STATE)
     start_x = self.x if x0 is None else x0
     start_t = self.time_s if t0 is None else t0
-    acc = self._roll(start_x, start_t, t1, MODEL_STEP_S, times, cq, ch, self.delay_q,
-                     self.delay_h, self.pw, *self.stim_args, self.p, out)
+    acc = self._roll(start_x, start_t, t1, MODEL_STEP_S, (times, cq, ch),
+                     (self.delay_q, self.delay_h), self.stage, self.p, out)
     return out, acc

@@ -234,3 +234,44 @@ def test_the_architecture_page_lists_the_layers():
   listed = re.findall(r"^- \*\*(.+?)\*\*: (.+?)\. Modules: (.+)$", block, flags=re.M)
   assert listed == [(name, what, ", ".join(f"`{p}`" for p in prefixes))
                     for name, prefixes, what in LAYERS]
+
+
+#: The most arguments a compiled function takes (issue 23: arrays cross compiled calls packed).
+MAX_COMPILED_ARGUMENTS = 12
+#: The names fesmj compiles a function through (fesmj.jit.compile_function and its aliases).
+COMPILERS = {"compile_function", "_compiled", "_inline", "compiled", "C"}
+
+
+def _compiled_functions() -> list[tuple[str, str, int]]:
+  """(module, function, its argument count) of every function of fesmj and controllers that
+  is compiled: passed to a compiler by name or as ``module.function`` (then every function of
+  that name counts), or decorated by one."""
+  trees = {path: ast.parse(path.read_text()) for path in MODULES}
+  defs = [(path, n) for path, tree in trees.items() for n in ast.walk(tree)
+          if isinstance(n, ast.FunctionDef)]
+  local, anywhere = set(), set()
+  for path, tree in trees.items():
+    for node in ast.walk(tree):
+      if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+          and node.func.id in COMPILERS and node.args):
+        if isinstance(node.args[0], ast.Name):
+          local.add((path, node.args[0].id))
+        elif isinstance(node.args[0], ast.Attribute):
+          anywhere.add(node.args[0].attr)
+      if isinstance(node, ast.FunctionDef) and any(
+          isinstance(d, ast.Name) and d.id in COMPILERS for d in node.decorator_list):
+        local.add((path, node.name))
+  found = set()
+  for path, node in defs:
+    if (path, node.name) in local or node.name in anywhere:
+      a = node.args
+      found.add((_rel(path), node.name, len(a.posonlyargs) + len(a.args) + len(a.kwonlyargs)))
+  return sorted(found)
+
+
+def test_no_compiled_function_takes_more_than_twelve_arguments():
+  compiled = _compiled_functions()
+  assert len(compiled) > 30  # the finder sees the kernels (it would pass on nothing)
+  assert {name for _, name, _ in compiled} >= {"_mujoco_loop", "_twin_loop", "_before_step",
+                                               "_env_step_single", "roll", "rhs"}
+  assert [c for c in compiled if c[2] > MAX_COMPILED_ARGUMENTS] == []

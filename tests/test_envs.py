@@ -405,8 +405,9 @@ def test_segment_sense_stops_at_the_first_bad_record():
     records = rec.copy()
     bad(records)
     p = episode.pipe
-    segment_sense(0, 6, task.h, records, task.c_theta, task.c_omega, p.si, p.sf, p.angle_buf,
-                  p.sst, p.noise, task.ref, episode.delivered, episode.log, episode.res)
+    segment_sense(0, 6, task.h, records, (task.c_theta, task.c_omega),
+                  (p.si, p.sf, p.angle_buf, p.sst, p.noise), task.ref, episode.delivered,
+                  episode.log, episode.res)
     assert episode.res[1] == expect
 
 

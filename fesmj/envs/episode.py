@@ -96,6 +96,13 @@ class Episode:
     self.bounds_array = np.asarray(bounds, dtype=np.int64)
     self.floats, self.ints = self._kernel_parameters()
 
+  @property
+  def task_arrays(self) -> tuple[np.ndarray, ...]:
+    """(ref_at_bounds, floats, ints, obs_low, obs_high): the episode's arrays that the
+    kernels' observation and conclusion read (:func:`fesmj.envs.kernel.observe`), as they are
+    now (after :meth:`pack`, views into its buffers)."""
+    return self.ref_at_bounds, self.floats, self.ints, self.task.obs_low, self.task.obs_high
+
   def _pipe_arrays(self) -> list[str]:
     return [f.name for f in dataclasses.fields(self.pipe)
             if isinstance(getattr(self.pipe, f.name), np.ndarray)]
@@ -270,8 +277,8 @@ class Episode:
     runs it itself."""
     t = self.task
     n0, nstep = self.segment
-    conclude(self.k, n0, nstep, t.h, records, self.ref_at_bounds, self.floats, self.ints,
-             t.obs_low, t.obs_high, self.pipe.cnt, self.res, self.obs)
+    conclude(self.k, n0, nstep, t.h, records, self.task_arrays, self.pipe.cnt, self.res,
+             self.obs)
 
   def finish(self, records: np.ndarray | None = None) -> tuple[np.ndarray, float, bool, bool,
                                                                dict[str, Any]]:
@@ -322,10 +329,8 @@ class Episode:
     """The observation now (module docstring; the kernels' :func:`fesmj.envs.kernel.observe`),
     clipped into its box: ``ref_now`` the reference angle (rad), ``record`` the state's record
     (read with ``observe_state`` only)."""
-    t = self.task
-    observe(self.obs, self.res[RES_ANGLE_MEASURED], self.res[RES_VELOCITY_ESTIMATED], ref_now,
-            self.k, self.ref_at_bounds,
-            record, self.floats, self.ints, t.obs_low, t.obs_high)
+    observe(self.obs, (self.res[RES_ANGLE_MEASURED], self.res[RES_VELOCITY_ESTIMATED]),
+            ref_now, self.k, record, self.task_arrays)
     return self.obs.copy()
 
   def metrics(self, n_now: int) -> dict[str, Any]:

@@ -63,10 +63,12 @@ from fesmj.loop import fast_kernel as _kernel
 from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE
 
 
-def _segment_inputs(n0, nstep, cmd_q, cmd_h, pw, h, di, df, stim, cmd_buf, pulse_buf, cnt,
-                    slots, control, delivered, res):
-  """Part 1 (module docstring). ``res[RES_CHARGE]``: the delivered charge sum_i (I_q + I_h) PW
-  (mA us)."""
+def _segment_inputs(n0, nstep, command, h, delivery, slots, control, delivered, res):
+  """Part 1 (module docstring) for ``command`` = (I_q mA, I_h mA, PW us); ``delivery`` the
+  delivery stage's arrays (di, df, stim, cmd_buf, pulse_buf, cnt: fesmj.loop.delivery).
+  ``res[RES_CHARGE]``: the delivered charge sum_i (I_q + I_h) PW (mA us)."""
+  cmd_q, cmd_h, pw = command
+  di, df, stim, cmd_buf, pulse_buf, cnt = delivery
   charge = 0.0
   for i in range(nstep):
     out = deliver(n0 + i, cmd_q, cmd_h, pw, h, di, df, stim, cmd_buf, pulse_buf, cnt)
@@ -77,11 +79,13 @@ def _segment_inputs(n0, nstep, cmd_q, cmd_h, pw, h, di, df, stim, cmd_buf, pulse
   res[RES_CHARGE] = charge
 
 
-def _segment_step(step_address, m_address, d_address, ctrl, userdata, time_view, qpos, qvel, act,
-                  n0, nstep, h, control, records):
+def _segment_step(mj, n0, nstep, h, control, records):
   """Part 2 for one ``MjData``: sets the inputs of row i, calls ``mj_step``, records the state.
-  Returns the number of steps that ended in a finite state at the expected time (MuJoCo resets
-  mjData, time back to 0, when it meets a bad state); the records after that are not written."""
+  ``mj`` = (mj_step's address, the mjModel's and mjData's addresses, the mjData arrays ctrl,
+  userdata, a view of its time, qpos, qvel, act). Returns the number of steps that ended in a
+  finite state at the expected time (MuJoCo resets mjData, time back to 0, when it meets a bad
+  state); the records after that are not written."""
+  step_address, m_address, d_address, ctrl, userdata, time_view, qpos, qvel, act = mj
   nu, nq, nv, na = ctrl.shape[0], qpos.shape[0], qvel.shape[0], act.shape[0]
   for i in range(nstep):
     for j in range(nu):
@@ -105,15 +109,18 @@ def _segment_step(step_address, m_address, d_address, ctrl, userdata, time_view,
   return nstep
 
 
-def _segment_sense(n0, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, sst, noise, ref,
-                   delivered, log, res):
-  """Part 3 (module docstring) over the leading good records among the first ``nstep``: finite,
+def _segment_sense(n0, nstep, h, records, columns, sensor, ref, delivered, log, res):
+  """Part 3 (module docstring) over the leading good records among the first ``nstep``
+  (``columns`` = the angle's and the velocity's in a record; ``sensor`` the sensor's arrays,
+  si, sf, angle_buf, sst, noise: fesmj.loop.delivery): finite,
   at the expected time (a batch simulation whose warnings rise stops stepping and repeats its
   last record; MuJoCo resets an ``MjData`` it finds in a bad state). Writes ``res``'s entries
   from RES_GOOD to RES_REFERENCE (:data:`fesmj.layouts.ENV_RESULTS`: the good records, the
   measurement, the squared and largest error, the least and largest angle; the angle, the
   delivered stimulation and the reference after the last good record); the measurement's
   entries hold the last one on entry."""
+  c_theta, c_omega = columns
+  si, sf, angle_buf, sst, noise = sensor
   sq = 0.0
   worst = 0.0
   least, largest = math.inf, -math.inf
@@ -180,12 +187,15 @@ def _command(action, floats, ints):
   return True, clipped, 0.5 * (a0 + 1.0) * top, 0.5 * (a1 + 1.0) * top, pw
 
 
-def _observe(obs, angle, velocity, ref_now, k, ref_at_bounds, record, floats, ints, obs_low,
-             obs_high):
+def _observe(obs, measured, ref_now, k, record, task):
   """The observation after env step k - 1 (:mod:`fesmj.envs.episode`) into ``obs``, clipped
-  into [obs_low, obs_high]: measured angle and velocity estimate, the reference now and at the
-  next ``preview`` control instants; with observe_state the fitness and F/F0 of each muscle and
-  the true angle and velocity from ``record`` (the record layout of the state now)."""
+  into [obs_low, obs_high]: the ``measured`` angle and velocity estimate, the reference now and
+  at the next ``preview`` control instants; with observe_state the fitness and F/F0 of each
+  muscle and the true angle and velocity from ``record`` (the record layout of the state now).
+  ``task`` = (ref_at_bounds, floats, ints, obs_low, obs_high): the episode's reference at the
+  env steps' bounds and its settings (fesmj.layouts ENV_FLOATS, ENV_INTS)."""
+  ref_at_bounds, floats, ints, obs_low, obs_high = task
+  angle, velocity = measured
   preview = ints[EI_PREVIEW]
   obs[0], obs[1], obs[2] = angle, velocity, ref_now
   kk = min(k, ints[EI_N_ENV_STEPS])
@@ -207,15 +217,15 @@ def _observe(obs, angle, velocity, ref_now, k, ref_at_bounds, record, floats, in
     obs[j] = v
 
 
-def _conclude(k, n0, nstep, h, records, ref_at_bounds, floats, ints, obs_low, obs_high, cnt, res,
-              obs):
+def _conclude(k, n0, nstep, h, records, task, cnt, res, obs):
   """Part 4 (module docstring) for env step k, physics steps n0 .. n0 + nstep - 1 of h s each,
   whose parts 1 to 3 wrote ``res`` and ``records`` (and the action's mapping
   res[RES_ACTION_CLIPPED]): the status (ENV_DIVERGED if a step did not end in a good state,
   ENV_LEFT_RANGE if the angle left the safety range of floats, else ENV_RUNNING), the reward
   exp(-(e / sigma)^2) (1 - w min(c, 1)) (e the RMS error in deg over the good steps, c the
   charge over nstep times the top charge), the time and error after the step, the episode's
-  totals, and the observation after the step."""
+  totals, and the observation after the step. ``task`` as :func:`_observe` takes it."""
+  floats = task[1]
   good = int(res[RES_GOOD])
   status = ENV_RUNNING
   if good < nstep:
@@ -237,18 +247,23 @@ def _conclude(k, n0, nstep, h, records, ref_at_bounds, floats, ints, obs_low, ob
   res[RES_TOTAL_CHARGE] += res[RES_CHARGE]
   res[RES_CLIPPED_ACTIONS] += res[RES_ACTION_CLIPPED]
   res[RES_CLIPPED_COMMANDS], res[RES_PULSES] = cnt[CNT_CLIPPED], cnt[CNT_PULSES]
-  observe(obs, res[RES_ANGLE_MEASURED], res[RES_VELOCITY_ESTIMATED], res[RES_REFERENCE], k + 1,
-          ref_at_bounds, records[max(good - 1, 0)], floats, ints, obs_low, obs_high)
+  observe(obs, (res[RES_ANGLE_MEASURED], res[RES_VELOCITY_ESTIMATED]), res[RES_REFERENCE], k + 1,
+          records[max(good - 1, 0)], task)
 
 
-def _env_step_single(action, k, h, addresses, ctrl, userdata, time_view, qpos, qvel, act, di,
-                     df, stim, cmd_buf, pulse_buf, cnt, si, sf, angle_buf, sst, noise, slots,
-                     ref, bounds, ref_at_bounds, floats, ints, obs_low, obs_high, control,
-                     delivered, records, log, res, obs):
+def _env_step_single(action, k, h, mj, delivery, sensor, schedule, task, outputs):
   """Env step k of the single env in one call (module docstring): the action's mapping, parts
   1 to 4, the compiled callbacks in MuJoCo's slots for part 2 only (h the physics step, s).
-  Returns STEP_DONE, or STEP_BAD_ACTION / STEP_ACT_DYN_TAKEN / STEP_PASSIVE_TAKEN having
-  changed nothing."""
+  Packed arguments: ``mj`` = (the addresses of fesmj.layouts.ENV_ADDRESSES, the mjData arrays
+  ctrl, userdata, a view of its time, qpos, qvel, act); ``delivery``, ``sensor`` the stages'
+  arrays (fesmj.loop.delivery); ``schedule`` = (the control slots, the reference at every
+  physics step, the env steps' bounds in physics steps); ``task`` as :func:`_observe` takes
+  it; ``outputs`` = (control, delivered, records, log, res, obs), written. Returns STEP_DONE,
+  or STEP_BAD_ACTION / STEP_ACT_DYN_TAKEN / STEP_PASSIVE_TAKEN having changed nothing."""
+  addresses, ctrl, userdata, time_view, qpos, qvel, act = mj
+  slots, ref, bounds = schedule
+  floats, ints = task[1], task[2]
+  control, delivered, records, log, res, obs = outputs
   ok, clipped, cmd_q, cmd_h, pw = command(action, floats, ints)
   if not ok:
     return STEP_BAD_ACTION
@@ -261,21 +276,19 @@ def _env_step_single(action, k, h, addresses, ctrl, userdata, time_view, qpos, q
     return STEP_PASSIVE_TAKEN
   n0 = bounds[k]
   nstep = bounds[k + 1] - n0
-  segment_inputs(n0, nstep, cmd_q, cmd_h, pw, h, di, df, stim, cmd_buf, pulse_buf, cnt, slots,
-                 control, delivered, res)
+  segment_inputs(n0, nstep, (cmd_q, cmd_h, pw), h, delivery, slots, control, delivered, res)
   act_dyn[0] = addresses[EA_ACT_DYN]
   if with_passive:
     passive[0] = addresses[EA_PASSIVE]
-  n_ok = segment_step(addresses[EA_STEP], addresses[EA_MODEL], addresses[EA_DATA], ctrl,
-                      userdata, time_view, qpos, qvel, act, n0, nstep, h, control, records)
+  n_ok = segment_step((addresses[EA_STEP], addresses[EA_MODEL], addresses[EA_DATA], ctrl,
+                       userdata, time_view, qpos, qvel, act), n0, nstep, h, control, records)
   act_dyn[0] = 0  # the slots were empty (checked above): restored
   if with_passive:
     passive[0] = 0
-  segment_sense(n0, n_ok, h, records, ints[EI_ANGLE], ints[EI_VELOCITY], si, sf, angle_buf, sst,
-                noise, ref, delivered, log, res)
+  segment_sense(n0, n_ok, h, records, (ints[EI_ANGLE], ints[EI_VELOCITY]), sensor, ref,
+                delivered, log, res)
   res[RES_ACTION_CLIPPED] = 1.0 if clipped else 0.0
-  conclude(k, n0, nstep, h, records, ref_at_bounds, floats, ints, obs_low, obs_high, cnt, res,
-           obs)
+  conclude(k, n0, nstep, h, records, task, delivery[5], res, obs)
   return STEP_DONE
 
 
@@ -299,57 +312,48 @@ def _packed_2d(buf, where, j):
   return buf[start:start + rows * columns].reshape((rows, columns))
 
 
-def _env_step_packed(action, k, h, addresses, ctrl, userdata, time_view, qpos, qvel, act, fbuf,
-                     ibuf, fwhere, iwhere):
-  """:func:`env_step_single` with its arrays packed (:data:`fesmj.layouts.ENV_PACKED_FLOATS`,
-  ``ENV_PACKED_INTS``; ``fwhere``, ``iwhere`` their rows): fewer arguments to a call."""
-  return env_step_single(
-      action, k, h, addresses, ctrl, userdata, time_view, qpos, qvel, act,
-      packed_1d(ibuf, iwhere, _DI),
-      packed_1d(fbuf, fwhere, _DF),
-      packed_1d(fbuf, fwhere, _STIM),
-      packed_2d(fbuf, fwhere, _CMD_BUF),
-      packed_2d(fbuf, fwhere, _PULSE_BUF),
-      packed_1d(ibuf, iwhere, _CNT),
-      packed_1d(ibuf, iwhere, _SI),
-      packed_1d(fbuf, fwhere, _SF),
-      packed_1d(fbuf, fwhere, _ANGLE_BUF),
-      packed_1d(fbuf, fwhere, _SST),
-      packed_1d(fbuf, fwhere, _NOISE),
-      packed_1d(ibuf, iwhere, _SLOTS),
-      packed_1d(fbuf, fwhere, _REF),
-      packed_1d(ibuf, iwhere, _BOUNDS),
-      packed_1d(fbuf, fwhere, _REF_AT_BOUNDS),
-      packed_1d(fbuf, fwhere, _FLOATS),
-      packed_1d(ibuf, iwhere, _INTS),
-      packed_1d(fbuf, fwhere, _OBS_LOW),
-      packed_1d(fbuf, fwhere, _OBS_HIGH),
-      packed_2d(fbuf, fwhere, _CONTROL),
-      packed_2d(fbuf, fwhere, _DELIVERED),
-      packed_2d(fbuf, fwhere, _RECORDS),
-      packed_2d(fbuf, fwhere, _LOG),
-      packed_1d(fbuf, fwhere, _RES),
-      packed_1d(fbuf, fwhere, _OBS))
+def _env_step_packed(action, k, h, mj, fbuf, ibuf, fwhere, iwhere):
+  """:func:`env_step_single` with its arrays packed in two buffers
+  (:data:`fesmj.layouts.ENV_PACKED_FLOATS`, ``ENV_PACKED_INTS``; ``fwhere``, ``iwhere`` their
+  rows): fewer arguments to a call from Python. ``mj`` as :func:`env_step_single` takes it."""
+  delivery = (packed_1d(ibuf, iwhere, _DI), packed_1d(fbuf, fwhere, _DF),
+              packed_1d(fbuf, fwhere, _STIM), packed_2d(fbuf, fwhere, _CMD_BUF),
+              packed_2d(fbuf, fwhere, _PULSE_BUF), packed_1d(ibuf, iwhere, _CNT))
+  sensor = (packed_1d(ibuf, iwhere, _SI), packed_1d(fbuf, fwhere, _SF),
+            packed_1d(fbuf, fwhere, _ANGLE_BUF), packed_1d(fbuf, fwhere, _SST),
+            packed_1d(fbuf, fwhere, _NOISE))
+  schedule = (packed_1d(ibuf, iwhere, _SLOTS), packed_1d(fbuf, fwhere, _REF),
+              packed_1d(ibuf, iwhere, _BOUNDS))
+  task = (packed_1d(fbuf, fwhere, _REF_AT_BOUNDS), packed_1d(fbuf, fwhere, _FLOATS),
+          packed_1d(ibuf, iwhere, _INTS), packed_1d(fbuf, fwhere, _OBS_LOW),
+          packed_1d(fbuf, fwhere, _OBS_HIGH))
+  outputs = (packed_2d(fbuf, fwhere, _CONTROL), packed_2d(fbuf, fwhere, _DELIVERED),
+             packed_2d(fbuf, fwhere, _RECORDS), packed_2d(fbuf, fwhere, _LOG),
+             packed_1d(fbuf, fwhere, _RES), packed_1d(fbuf, fwhere, _OBS))
+  return env_step_single(action, k, h, mj, delivery, sensor, schedule, task, outputs)
 
 
-def _batch_inputs(rows, starts, nstep, commands, h, di, df, stim, cmd_buf, pulse_buf, cnt, slots,
-                  control, delivered, res):
+def _batch_inputs(rows, starts, nstep, commands, h, delivery, slots, control, delivered, res):
   """Part 1 for the sub-envs ``rows`` of a vector env, each from its own row of the stacked
-  (num_envs, ...) arrays (``starts``, ``commands`` (num_envs, 3): I_q, I_h, PW)."""
+  (num_envs, ...) arrays (``starts``, ``commands`` (num_envs, 3): I_q, I_h, PW; ``delivery``
+  the delivery stage's arrays stacked)."""
+  di, df, stim, cmd_buf, pulse_buf, cnt = delivery
   for j in range(rows.shape[0]):
     i = rows[j]
-    segment_inputs(starts[i], nstep, commands[i, 0], commands[i, 1], commands[i, 2], h, di[i],
-                   df[i], stim[i], cmd_buf[i], pulse_buf[i], cnt[i], slots, control[i],
+    segment_inputs(starts[i], nstep, (commands[i, 0], commands[i, 1], commands[i, 2]), h,
+                   (di[i], df[i], stim[i], cmd_buf[i], pulse_buf[i], cnt[i]), slots, control[i],
                    delivered[i], res[i])
 
 
-def _batch_sense(rows, starts, nstep, h, records, c_theta, c_omega, si, sf, angle_buf, sst,
-                 noise, ref, delivered, log, res):
-  """Part 3 for the sub-envs ``rows``, ``records`` (len(rows), nstep, nrec) the rollout's."""
+def _batch_sense(rows, starts, nstep, h, records, columns, sensor, ref, delivered, log, res):
+  """Part 3 for the sub-envs ``rows``, ``records`` (len(rows), nstep, nrec) the rollout's
+  (``sensor`` the sensor's arrays stacked)."""
+  si, sf, angle_buf, sst, noise = sensor
   for j in range(rows.shape[0]):
     i = rows[j]
-    segment_sense(starts[i], nstep, h, records[j], c_theta, c_omega, si[i], sf[i],
-                  angle_buf[i], sst[i], noise[i], ref, delivered[i], log[i], res[i])
+    segment_sense(starts[i], nstep, h, records[j], columns,
+                  (si[i], sf[i], angle_buf[i], sst[i], noise[i]), ref, delivered[i], log[i],
+                  res[i])
 
 
 # The delivery stage inlined (about 1 us less per env step here).

@@ -143,8 +143,8 @@ class KneeFESEnv(gymnasium.Env):
     addresses[EA_PASSIVE_SLOT] = callback_slot_address("mjcb_passive")
     addresses[EA_PASSIVE] = passive.address if passive is not None else 0
     d, e = self.data, self.episode
-    self._arguments = (self.task.h, addresses, d.ctrl, d.userdata, self._time, d.qpos, d.qvel,
-                       d.act, *e.pack())
+    self._arguments = (self.task.h, (addresses, d.ctrl, d.userdata, self._time, d.qpos, d.qvel,
+                                     d.act), *e.pack())
 
   def step(self, action):
     """One env step (module docstring): one compiled call (:func:`fesmj.envs.kernel.

@@ -32,7 +32,8 @@ __all__ = ["EnvOptions", "DEFAULT_TIMESTEP_S", "DEFAULT_CONTROL_PERIOD_S", "RECO
 #: after 32 ms, its 20 ms latency exactly; set ``timestep_s=1e-3`` (or 1e-4) where that matters.
 DEFAULT_TIMESTEP_S = 2e-3
 #: One env step with the ideal stimulator (s) [choice]: 20 ms, a 50 Hz stimulation rate within
-#: the RehaStim 2's 1-50 Hz range (pyScienceMode's documentation) and MyoSuite's env step (10 x 2 ms).
+#: the RehaStim 2's 1-50 Hz range (pyScienceMode's documentation) and MyoSuite's env step
+#: (10 x 2 ms).
 #: With a device, one env step is one of its pulses (its period).
 DEFAULT_CONTROL_PERIOD_S = 0.02
 #: MuJoCo state recorded after every physics step, and the inputs set before each.

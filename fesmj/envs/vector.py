@@ -36,6 +36,10 @@ from gymnasium.vector import AutoresetMode
 
 from fesmj.envs.episode import Episode
 from fesmj.envs.kernel import batch_inputs, batch_sense
+
+#: The stacked arrays of the delivery stage and of the sensor, in the kernels' order.
+DELIVERY = ("di", "df", "stim", "cmd_buf", "pulse_buf", "cnt")
+SENSOR = ("si", "sf", "angle_buf", "sst", "noise")
 from fesmj.envs.options import CONTROL_SPEC, RECORD_SPEC, EnvOptions
 from fesmj.envs.task import KneeTask
 from fesmj.envs.knee import callback_blocks, initial_record, installed
@@ -204,16 +208,15 @@ class KneeFESVectorEnv(gymnasium.vector.VectorEnv):
     st, t = self._stacked, self.task
     for nstep, ids in groups.items():
       rows = np.array(ids, dtype=np.int64)
-      batch_inputs(rows, starts, nstep, commands, t.h, st["di"], st["df"], st["stim"],
-                   st["cmd_buf"], st["pulse_buf"], st["cnt"], t.slots, st["control"],
-                   st["delivered"], st["res"])
+      batch_inputs(rows, starts, nstep, commands, t.h, tuple(st[name] for name in DELIVERY),
+                   t.slots, st["control"], st["delivered"], st["res"])
       control = st["control"][rows, :nstep]
       with installed(self._blocks):
         out = self.batch.rollout(nstep, control, CONTROL_SPEC, record=(RECORD_SPEC,),
                                  ids=rows)
       records = out[RECORD_SPEC]
-      batch_sense(rows, starts, nstep, t.h, records, t.c_theta, t.c_omega, st["si"], st["sf"],
-                  st["angle_buf"], st["sst"], st["noise"], t.ref, st["delivered"], st["log"],
+      batch_sense(rows, starts, nstep, t.h, records, (t.c_theta, t.c_omega),
+                  tuple(st[name] for name in SENSOR), t.ref, st["delivered"], st["log"],
                   st["res"])
       for j, i in enumerate(ids):
         episode = self.episodes[i]
