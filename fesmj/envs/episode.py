@@ -47,7 +47,7 @@ import numpy as np
 
 from fesmj.envs.kernel import command, conclude, observe
 from fesmj.errors import InputError
-from fesmj.layouts import (EF_CHARGE_BOUND, EF_CHARGE_WEIGHT,
+from fesmj.layouts import (STATE_NAMES, EF_CHARGE_BOUND, EF_CHARGE_WEIGHT,
                            EF_CURRENT_CEILING, EF_ERROR_SCALE, EF_MAX_FORCE_H, EF_MAX_FORCE_Q,
                            EF_PW_HIGH, EF_PW_LOW, EF_RANGE_HIGH, EF_RANGE_LOW, EF_TOP_CHARGE,
                            EI_ACT_H, EI_ACT_Q, EI_ANGLE, EI_N_ACTION, EI_N_ENV_STEPS,
@@ -98,9 +98,8 @@ class Episode:
 
   @property
   def task_arrays(self) -> tuple[np.ndarray, ...]:
-    """(ref_at_bounds, floats, ints, obs_low, obs_high): the episode's arrays that the
-    kernels' observation and conclusion read (:func:`fesmj.envs.kernel.observe`), as they are
-    now (after :meth:`pack`, views into its buffers)."""
+    """(ref_at_bounds, floats, ints, obs_low, obs_high), as the kernels' observation reads
+    them (:func:`fesmj.envs.kernel.observe`; after :meth:`pack`, views into its buffers)."""
     return self.ref_at_bounds, self.floats, self.ints, self.task.obs_low, self.task.obs_high
 
   def _pipe_arrays(self) -> list[str]:
@@ -316,14 +315,13 @@ class Episode:
     return self.obs.copy(), res[RES_REWARD], terminated, not terminated, info
 
   def state_of(self, record: np.ndarray) -> dict[str, float]:
-    """The knee state of a record, by name (:data:`fesmj.layouts.STATE_NAMES`' quantities)."""
-    from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS
-    t = self.task
-    aq, ah = (t.c_act + a for a in self.plant.act_adr)
-    return dict(theta=float(record[t.c_theta]), omega=float(record[t.c_omega]),
-                k_q=float(record[aq + ACT_STIFFNESS]), k_h=float(record[ah + ACT_STIFFNESS]),
-                F_q=float(record[aq + ACT_FORCE]), F_h=float(record[ah + ACT_FORCE]),
-                phi_q=float(record[aq + ACT_FATIGUE]), phi_h=float(record[ah + ACT_FATIGUE]))
+    """The knee state of a record by name (:data:`fesmj.layouts.STATE_NAMES`), each read where
+    :data:`fesmj.layouts.STATE_IN_MUJOCO` puts it (a record holds act, qpos, qvel from these
+    columns on)."""
+    t, p = self.task, self.plant
+    start = (t.c_act, t.c_theta - p.qpos_adr, t.c_omega - p.dof_adr)
+    return {name: float(record[start[source] + i])
+            for name, (source, i) in zip(STATE_NAMES, p.state_addresses())}
 
   def observation(self, record: np.ndarray, ref_now: float) -> np.ndarray:
     """The observation now (module docstring; the kernels' :func:`fesmj.envs.kernel.observe`),

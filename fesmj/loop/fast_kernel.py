@@ -27,7 +27,7 @@ from fesmj import stimulator as _stimulator
 from fesmj.loop import delivery as _delivery
 from fesmj.stimulator import devices as _devices
 from fesmj.plant import muscle as _muscle
-from fesmj.plant import passive as _passive
+from fesmj.plant import compiled_kernels as _plant_kernels
 from fesmj.twin import kernel as _twin
 from fesmj.jit import compile_function as _compiled
 from fesmj.layouts import (DEL_CONTROL_ON_PULSES, DEL_FREQUENCY, INT_ACTUATOR_H, INT_ACTUATOR_Q,
@@ -39,14 +39,13 @@ from fesmj.layouts import (DEL_CONTROL_ON_PULSES, DEL_FREQUENCY, INT_ACTUATOR_H,
 # The Python path's own functions, compiled (no copies): the stimulator...
 recruited_fraction = _compiled(_stimulator.recruited_fraction)
 chemical_rate = _compiled(_stimulator.chemical_rate)
-# ... and the twin's one numeric kernel (fesmj.twin.kernel).
-contractile_rates = _compiled(_muscle.contractile_rates)
-fatigue_rate = _compiled(_muscle.fatigue_rate)
+# ... and the twin's one numeric kernel (fesmj.twin.kernel), around the muscle's and the passive
+# knee's laws as the compiled callbacks take them (compiled once, fesmj.plant.compiled_kernels).
+contractile_rates = _plant_kernels.contractile_rates_jit
+fatigue_rate = _plant_kernels.fatigue_rate_jit
 tendon_force = _compiled(_muscle.tendon_force)
 hamstrings_moment_arm = _compiled(_twin.hamstrings_moment_arm)
-riener_edrich_knee_moment = _compiled(_passive.riener_edrich_knee_moment)
-passive_knee_moment = _compiled(_passive.passive_knee_moment,
-                                riener_edrich_knee_moment=riener_edrich_knee_moment)
+passive_knee_moment = _plant_kernels.passive_knee_moment_jit
 rhs = _compiled(_twin.rhs, contractile_rates=contractile_rates, fatigue_rate=fatigue_rate,
                 tendon_force=tendon_force, hamstrings_moment_arm=hamstrings_moment_arm,
                 passive_knee_moment=passive_knee_moment)
