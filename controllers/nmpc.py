@@ -3,7 +3,7 @@
 The law: at each control instant (each pulse of a device), minimise over the next
 ``horizon_s`` the mean square angle error (deg^2) plus ``effort_weight`` * sum I^2 (mA^2) over
 one pair of currents (I_q, I_h) per coming pulse, subject to the twin's equations (smoothed,
-:mod:`fesmj.optimal.model`), the loop's command latency and electromechanical delays (the
+:mod:`fesmj.optimal.symbolic`), the loop's command latency and electromechanical delays (the
 commands already sent and still in flight are known and fixed) and 0 <= I <= I_ceiling; send
 the first pair (on the device's grid), shift the rest as the next solve's warm start. This is
 the NMPC of FES control (Cocofest's NMPC: Benoussaad et al., Cocofest, and Mohammed, Poignet,

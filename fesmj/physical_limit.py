@@ -37,7 +37,7 @@ from fesmj.config import RunConfig
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
 from fesmj.loop.simulate import KneeState, steps_for
-from fesmj.optimal.model import Smoothing
+from fesmj.optimal.symbolic import Smoothing
 from fesmj.outputs.files import versions
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.schedule import LoopTiming, loop_segments

@@ -43,7 +43,7 @@ def run_dir(tmp_path, capsys):
 def _no_replay(monkeypatch):
   """Makes any replay or simulation of a recording fail the test: a bound that refuses must do
   so before one starts (and before its per-sample arrays are made)."""
-  import fesmj.identify.model as model
+  import fesmj.identify.replay as model
   import fesmj.identify.protocols as protocols
 
   def never(*args, **kwargs):

@@ -246,7 +246,7 @@ def test_a_real_signal_during_the_fit_leaves_no_out_folder(tmp_path, signame):
 
 
 def test_an_interrupted_fit_leaves_no_preset(tmp_path, monkeypatch, capsys):
-  from fesmj.identify import model
+  from fesmj.identify import replay as model
   path = _record(tmp_path, "emd")
   calls = []
   real = model.predict

@@ -311,7 +311,7 @@ def test_the_interval_of_a_recording_is_95_percent_of_an_independent_jacobian(tm
   from scipy.stats import t as student_t
 
   from fesmj.config import RunConfig
-  from fesmj.identify.model import predict
+  from fesmj.identify.replay import predict
   from fesmj.identify.recording import read_recording
   path = _record(tmp_path, "emd", "emd.csv", "--seed", "11", "--duration-s", "0.6")
   out = _identify_json(capsys, str(path), "--fit", f"{F0},{UC}", *_bounds_args())

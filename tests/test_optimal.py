@@ -13,7 +13,7 @@ import pytest
 from fesmj.config import RunConfig
 from fesmj.layouts import pack_plant
 from fesmj.physical_limit import optimal_run, split_options
-from fesmj.optimal.model import Smoothing, symbolic_rhs
+from fesmj.optimal.symbolic import Smoothing, symbolic_rhs
 from fesmj.optimal.schedule import LoopTiming, loop_segments
 from fesmj.twin.kernel import rhs
 

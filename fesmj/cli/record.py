@@ -48,7 +48,7 @@ def run(args) -> int:
 
   from fesmj.config import RunConfig, SolverOptions, parse_override_args
   from fesmj.errors import InputError
-  from fesmj.identify.model import BACKENDS
+  from fesmj.identify.replay import BACKENDS
   from fesmj.identify.protocols import check_settings, make_recording
   from fesmj.identify.recording import recording_bytes
   from fesmj.outputs.files import atomic_write

@@ -2,7 +2,7 @@
 recordings of a known knee (``fesmj record``).
 
 * :mod:`fesmj.identify.recording`: the recording CSV, read and checked.
-* :mod:`fesmj.identify.model`: what the model predicts a recording measured (its delivered
+* :mod:`fesmj.identify.replay`: what the model predicts a recording measured (its delivered
   stimulation replayed on the MuJoCo model or the twin; isometric knees on the muscle law).
 * :mod:`fesmj.identify.fit`: bounded least squares, 95 % intervals, correlations,
   identifiability.

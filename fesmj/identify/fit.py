@@ -1,7 +1,7 @@
 """Fitting a knee to recordings: bounded least squares, confidence intervals, identifiability.
 
 :func:`fit` minimises the weighted residual of every recording's measured channel against the
-model's prediction (:func:`fesmj.identify.model.predict`) over the parameters ``keys`` (any
+model's prediction (:func:`fesmj.identify.replay.predict`) over the parameters ``keys`` (any
 numeric ``--set`` key of the plant or ``stim.*``), within bounds that default to each field's
 documented range (its ``quantity`` metadata, :mod:`fesmj.records`), narrowed to where the record
 still validates with the other parameters at their starting values (a cross-field check such as

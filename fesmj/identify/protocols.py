@@ -64,7 +64,7 @@ PROTOCOLS = {
 #: The protocols of a free knee (the others hold the knee isometric).
 FREE_KNEE_PROTOCOLS = ("pendulum", "multisine", "steps")
 #: The ``backend`` a recording's header names for an isometric protocol, which runs neither
-#: MuJoCo nor the twin but the muscle law with the knee held (:mod:`fesmj.identify.model`).
+#: MuJoCo nor the twin but the muscle law with the knee held (:mod:`fesmj.identify.replay`).
 ISOMETRIC_BACKEND = "isometric"
 #: Sample period (s) of a free knee's angle [choice]: 100 Hz, the goniometer's rate.
 SAMPLE_PERIOD_S = 0.01
@@ -167,7 +167,7 @@ def make_recording(protocol: str, config, *, backend: str = "mujoco",
   """The recording of ``protocol`` (module docstring) on the knee of ``config``
   (:class:`fesmj.config.RunConfig`: plant, stimulator, sensor and seed; the solver's timestep
   is the physics step), run on ``backend`` for a free knee."""
-  from fesmj.identify.model import predict
+  from fesmj.identify.replay import predict
   if protocol not in PROTOCOLS:
     raise InputError("protocol", protocol, f"one of {', '.join(PROTOCOLS)}")
   if not (math.isfinite(torque_noise_nm) and torque_noise_nm >= 0):

@@ -3,7 +3,7 @@ data against fit, the report.
 
 :func:`identify` reads the recordings (checked against the starting stimulator and knee), fits
 ``keys`` (:func:`fesmj.identify.fit.fit`) on the knee of ``preset`` with the ``--set`` settings,
-each recording replayed on ``backend`` (:func:`fesmj.identify.model.predict`). It refuses what
+each recording replayed on ``backend`` (:func:`fesmj.identify.replay.predict`). It refuses what
 would make the fit confident for a wrong reason: a device, command latency or sensor setting
 from ``--set`` or from the preset (file) alike (the recorded stimulation was delivered: a
 replay through the device again doubled F0), the same file given twice (two copies count as
@@ -129,7 +129,7 @@ def identify(paths: Sequence[str], keys: Sequence[str], *, preset: str | None = 
   """Fits ``keys`` to the recordings in ``paths`` (module docstring)."""
   from fesmj.config import RunConfig, SolverOptions
   from fesmj.identify.fit import fit
-  from fesmj.identify.model import BACKENDS, check_recording, predict
+  from fesmj.identify.replay import BACKENDS, check_recording, predict
   from fesmj.identify.recording import read_recording
   if backend not in BACKENDS:
     raise InputError("--backend", backend, f"one of {', '.join(BACKENDS)}")

@@ -1,18 +1,18 @@
 """Optimal control of the knee loop: the solver library that ``fesmj optimal`` (the physical
 limit, :mod:`fesmj.physical_limit`) and the NMPC build on. It imports nothing above the loop.
 
-* :mod:`fesmj.optimal.model`: the twin's right-hand side in CasADi, non-smooth parts smoothed.
+* :mod:`fesmj.optimal.symbolic`: the twin's right-hand side in CasADi, non-smooth parts smoothed.
 * :mod:`fesmj.optimal.schedule`: when each command reaches each muscle (the exact loop's timing).
 * :mod:`fesmj.optimal.problem`: the direct multiple-shooting problem, solved by IPOPT.
 
 CasADi is a core dependency (``nmpc``, which builds on this package, is the clinical gait's
 default controller); importing this package without it fails with the ImportError of ``casadi``.
 
-May use: :mod:`fesmj.optimal.model`, :mod:`fesmj.optimal.schedule`,
+May use: :mod:`fesmj.optimal.symbolic`, :mod:`fesmj.optimal.schedule`,
 :mod:`fesmj.optimal.problem`.
 """
 
-from fesmj.optimal.model import Smoothing
+from fesmj.optimal.symbolic import Smoothing
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.schedule import LoopTiming, Segment, loop_segments
 

@@ -2,7 +2,7 @@
 
 Decision: one pair of currents (I_q, I_h) per control instant (per pulse of a device), within
 [0, I_ceiling] (the least of ``stim.max_current_ma``, the device's maximum and the charge bound
-65 uC / PW). The dynamics are the smoothed twin (:mod:`fesmj.optimal.model`) over the loop's
+65 uC / PW). The dynamics are the smoothed twin (:mod:`fesmj.optimal.symbolic`) over the loop's
 segments (:mod:`fesmj.optimal.schedule`), each integrated by classical RK4 in substeps of at
 most ``step_s``; the states at every segment's start are decision variables too (multiple
 shooting: Bock & Plitt 1984, IFAC Proc. 17(2):1603), tied by continuity constraints. Objective:
@@ -18,7 +18,7 @@ sent), the rest decisions, and it can be solved again from a warm start.
 IPOPT: Waechter & Biegler 2006, Math. Program. 106:25; CasADi: Andersson et al. 2019, Math.
 Program. Comput. 11:1.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal.model`,
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal.symbolic`,
 :mod:`fesmj.optimal.schedule`, casadi, numpy.
 """
 
@@ -33,7 +33,7 @@ import numpy as np
 
 from fesmj.errors import InputError
 from fesmj.layouts import H_MAX_FORCE, H_MAX_STIFFNESS, Q_MAX_FORCE, Q_MAX_STIFFNESS
-from fesmj.optimal.model import Smoothing, chemical_on, rk4_segment, smooth_recruitment
+from fesmj.optimal.symbolic import Smoothing, chemical_on, rk4_segment, smooth_recruitment
 from fesmj.optimal.schedule import Segment
 
 __all__ = ["MuscleDrive", "ShootingProblem", "Solution", "MAX_NODES", "MAX_VARIABLES"]

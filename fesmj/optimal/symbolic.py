@@ -4,7 +4,7 @@
 (MODEL.md sections 2-5) on CasADi expressions, so that IPOPT gets exact first and second
 derivatives. Where the exact law is not differentiable the optimiser sees a smoothed copy
 (:class:`Smoothing`, each width a documented choice); the figure fesmj reports is always the
-optimal sequence replayed on the exact model (:mod:`fesmj.optimal.replay`). The smoothed parts:
+optimal sequence replayed on the exact model (:mod:`fesmj.physical_limit`). The smoothed parts:
 
 * the contractile element's branch s_v = sign(w) (MODEL.md section 4, the kink of dk_c/dt) and
   |v|: w / sqrt(w^2 + (K_s e_v)^2) and sqrt(v^2 + e_v^2) - e_v;
