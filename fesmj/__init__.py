@@ -6,7 +6,8 @@ straight hamstrings, each a Hill-Huxley contractile element with series spring w
 are injected into MuJoCo through its actuator-dynamics callback; and an analytic twin of the
 same equations for validation.
 
-May use: every module of fesmj (it re-exports the public API), and sets MUJOCO_GL (fesmj.gl).
+May use: every module of fesmj (it re-exports the public API); imports mujoco with the GL
+backend :mod:`fesmj.gl` chooses, the environment left as it was.
 """
 
 import os as _os

@@ -9,9 +9,12 @@ imports ``mujoco``:
   on import), or ``egl``/``osmesa`` without its library (PyOpenGL then fails inside MuJoCo's
   import), is hidden from that import only (as ``disable``, so simulation still works) and
   restored in the environment at once; rendering then stops with a clear error naming it.
-- ``MUJOCO_GL`` unset, on Linux: fesmj sets ``egl`` (headless; Mesa on a CPU, the driver on a
-  GPU), or ``osmesa`` when there is no libEGL, or ``disable`` when there is neither. If an EGL
-  context cannot be made at render time, ``fesmj render`` reruns itself with ``osmesa``.
+- ``MUJOCO_GL`` unset, on Linux: fesmj imports mujoco with ``egl`` (headless; Mesa on a CPU,
+  the driver on a GPU), or ``osmesa`` when there is no libEGL, or ``disable`` when there is
+  neither, and then puts the environment back as it was (``MUJOCO_GL`` and the
+  ``PYOPENGL_PLATFORM`` MuJoCo's GL module sets: both have been read by then), so importing
+  fesmj changes no environment variable of the process or of the programs it starts. If an
+  EGL context cannot be made at render time, ``fesmj render`` reruns itself with ``osmesa``.
 - ``mujoco`` already imported before fesmj: its choice stands (recorded as ``preimported``).
 
 May use: mujoco.
@@ -77,6 +80,20 @@ def _import_mujoco_disabled(user_value: str | None) -> None:
       os.environ["MUJOCO_GL"] = user_value
 
 
+def _import_mujoco_with(backend: str) -> None:
+  """Imports mujoco with MUJOCO_GL=``backend``, then leaves the environment as it found it."""
+  before = {name: os.environ.get(name) for name in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  os.environ["MUJOCO_GL"] = backend
+  try:
+    import mujoco  # noqa: F401  (reads MUJOCO_GL once, and picks its GL context class)
+  finally:
+    for name, value in before.items():
+      if value is None:
+        os.environ.pop(name, None)
+      else:
+        os.environ[name] = value
+
+
 def choose() -> GLChoice:
   """Sets MUJOCO_GL as the module docstring says; call before importing mujoco."""
   global CHOICE
@@ -100,7 +117,7 @@ def choose() -> GLChoice:
   elif sys.platform.startswith("linux"):
     for backend in ("egl", "osmesa"):
       if library_found(backend):
-        os.environ["MUJOCO_GL"] = backend
+        _import_mujoco_with(backend)
         CHOICE = GLChoice(backend=backend, origin="fesmj")
         break
     else:

@@ -57,7 +57,16 @@ def _centroid(mask):
 
 def test_gl_backend_is_chosen_before_mujoco_and_works():
   assert _gl.CHOICE is not None and _gl.CHOICE.backend in ("egl", "osmesa")
-  assert os.environ["MUJOCO_GL"] == _gl.CHOICE.backend
+  assert mujoco.GLContext.__module__.startswith(f"mujoco.{_gl.CHOICE.backend}")
+
+
+def test_importing_fesmj_changes_no_environment_variable():
+  code = ("import json, os; before = dict(os.environ); import fesmj; from fesmj import gl; "
+          "print(json.dumps([gl.CHOICE.origin, gl.CHOICE.backend, dict(os.environ) == before]))")
+  env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+  origin, backend, unchanged = json.loads(out.stdout)
+  assert origin == "fesmj" and backend in ("egl", "osmesa") and unchanged, out.stderr
 
 
 def test_frames_change_only_when_the_knee_moves(view):
