@@ -188,3 +188,57 @@ def test_cli_optimal_marks_an_unconverged_optimum_loudly_and_exits_5(tmp_path, c
   assert lines[0].startswith("fesmj optimal: NOT CONVERGED: IPOPT stopped with "
                              "Maximum_Iterations_Exceeded after 3 iterations")
   assert f"{metrics['rms_error_deg']:.3f} deg RMS is not the limit" in lines[0]
+
+
+@pytest.mark.parametrize("profile, frequency", [("clinical", None), (None, 35.0)])
+def test_the_segments_are_what_the_delivery_stage_delivers_step_by_step(profile, frequency):
+  """loop_segments (the optimiser's timing) against fesmj.loop.delivery.deliver, the stage the
+  loops run: every control instant sends its own currents, and at every physics step each
+  muscle's inputs (u_ch, alpha) are those of the segment's command, or none (-U_r) where it
+  has none. The clinical loop (a device at 30 Hz, 20 ms latency, the physio knee's delays) and
+  the ideal stimulator's pulse train at 35 Hz every 7 ms."""
+  from fesmj.loop.delivery import deliver, make_pipeline
+  from fesmj.sensors import SensorParams, latency_steps
+  from fesmj.stimulator import StimulationMode, recruited_fraction
+  overrides = {} if frequency is None else {"stim.mode": "pulse_train",
+                                            "stim.frequency_hz": str(frequency)}
+  config = RunConfig.parse(overrides, profile=profile, scenario="steps", controller="hosm")
+  plant, stim, h = config.plant, config.stimulation, 1e-4
+  n_steps, cps = 3000, (None if stim.profile is not None else 70)
+  pipe = make_pipeline(plant, stim, SensorParams(), timestep_s=h, n_steps=n_steps,
+                       control_period_steps=cps, seed=0)
+  timing = LoopTiming(
+      timestep_s=h, device=stim.profile is not None, on_pulses=cps is None,
+      control_steps=cps or 1, frequency_hz=stim.frequency_hz,
+      latency_steps=latency_steps(stim.command_latency_s, h),
+      emd_steps=(latency_steps(plant.quadriceps.electromechanical_delay_s, h),
+                 latency_steps(plant.hamstrings.electromechanical_delay_s, h)),
+      pulse_train=stim.mode is StimulationMode.PULSE_TRAIN, pulse_active_s=stim.pulse_active_s)
+  segments, instants = loop_segments(timing, n_steps)
+  assert list(instants) == list(pipe.control_steps(n_steps, h))
+  assert len(instants) > 5 and any(min(s.command) < 0 for s in segments)
+
+  def currents(k):  # distinct per instant, on the 2 mA grid, above the recruitment threshold
+    return 40.0 + 2.0 * k, 90.0 - 2.0 * k
+
+  def alpha(current):
+    return recruited_fraction(current, stim.pulse_width_us, stim.threshold_charge_uc,
+                              stim.saturation_charge_uc, stim.recruitment.value == "smoothstep")
+
+  expected = [None] * n_steps
+  for s in segments:
+    for n in range(s.start, s.start + s.steps):
+      expected[n] = s.command
+  k = -1
+  stage = (h, pipe.di, pipe.df, pipe.stim, pipe.cmd_buf, pipe.pulse_buf, pipe.cnt)
+  for n in range(n_steps):
+    if k + 1 < len(instants) and instants[k + 1] == n:
+      k += 1
+    u_q, a_q, u_h, a_h = deliver(n, *currents(k), stim.pulse_width_us, *stage)[:4]
+    for muscle, (u, a) in enumerate(((u_q, a_q), (u_h, a_h))):
+      command = expected[n][muscle]
+      if command < 0:
+        assert u == -stim.relaxation_rate_per_s, (n, muscle)
+      else:
+        assert (u, a) == (stim.contraction_rate_per_s, alpha(currents(command)[muscle])), (
+            n, muscle, command)
