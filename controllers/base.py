@@ -202,9 +202,9 @@ class Controller(abc.ABC):
   #: the law's parameter record type: a frozen dataclass of gains, each field a ``ctrl.`` key
   #: with its unit and source (:func:`fesmj.records.quantity`).
   params_type: type = object
-  #: whether the law predicts on a model of the knee: it is then built with ``plant=``,
-  #: ``stim=`` and ``reference=`` (the loop's model, :attr:`fesmj.config.RunConfig.model`), and
-  #: takes no feedforward (its model previews the reference).
+  #: whether the law predicts on a model of the knee: its context then always carries ``plant``
+  #: (the loop's model, :attr:`fesmj.config.RunConfig.model`; the paper's knee when none is
+  #: given), and it takes no feedforward (its model previews the reference).
   needs_model: bool = False
   #: whether the law's u goes through the co-contraction allocation (``ctrl.xi_q`` ...);
   #: False for a law that sets both currents itself.

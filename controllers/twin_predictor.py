@@ -93,7 +93,6 @@ def roll(x0, t0, t1, h, commands, delays, stage, p, out):
   return rhs(out, uq, aq, uh, ah, p)[OMEGA]
 
 
-
 @documented
 @dataclasses.dataclass(frozen=True)
 class ObserverParams:

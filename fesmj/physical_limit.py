@@ -21,7 +21,7 @@ The ideal stimulator has no pulse clock: the optimiser holds each value for ``op
 (default 10 ms, a choice), and the replay samples at that period.
 
 May use: :mod:`fesmj.optimal`, :mod:`fesmj.config`, :mod:`fesmj.tracking`, :mod:`fesmj.loop`,
-:mod:`fesmj.metrics`, :mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
+:mod:`fesmj.layouts`, :mod:`fesmj.records`, :mod:`fesmj.sensors`, :mod:`fesmj.stimulator`,
 :mod:`fesmj.outputs.files`, numpy.
 """
 

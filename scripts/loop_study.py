@@ -64,9 +64,9 @@ RECORD_EVERY = 10       # metrics on 1 ms rows, as tune_baselines.py and steps_s
 #: The grids [choice], 8 settings each, holding each controller's default gains: HOSM's V_M from
 #: the paper's 1/s to the 80/s docs/paper.md shows on the gait (one dimension: V_M is its binding
 #: limit, docs/paper.md); the baselines' grids span their tune_baselines.py optimum (the top of
-#: its grids) down to the low gains a slow or noisy loop needs (a PID
-#: retuned for 30 Hz with Kp 1, Ki 2, Kd 0.1 meets the step bar on the
-#: steps scenario).
+#: its grids) down to the low gains a slow or noisy loop needs (an earlier
+#: measurement of fesmj's, not rerun by this script: a PID retuned for 30 Hz with Kp 1, Ki 2,
+#: Kd 0.1 met the step bar on the steps scenario).
 GRIDS = {
     "hosm": {"max_rate_per_s": [0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0, 80.0]},
     "super_twisting": {"sqrt_gain": [0.05, 0.15, 0.4, 1.2], "integral_gain": [0.5, 4.0]},

@@ -11,9 +11,10 @@ import argparse
 import json
 import sys
 
-__all__ = ["Parser", "command_of", "positive_float", "int_arg", "float_arg", "claimed", "report_result",
-           "restore_interrupt_handler", "detach_stdout", "add_overrides", "add_length_options",
-           "add_loop_options", "loop_overrides"]
+__all__ = ["Parser", "command_of", "positive_float", "int_arg", "float_arg", "claimed",
+           "report_result", "restore_interrupt_handler", "detach_stdout", "add_overrides",
+           "add_length_options", "add_loop_options", "loop_overrides"]
+
 
 class Parser(argparse.ArgumentParser):
   """An argument parser whose errors are one line, like fesmj's own."""

@@ -7,7 +7,6 @@ resolves names), through their public names.
 
 from __future__ import annotations
 
-
 from fesmj.cli.options import add_overrides, command_of, float_arg, int_arg, positive_float
 
 __all__ = ["add_parser", "run"]

@@ -225,7 +225,7 @@ def _conclude(k, n0, nstep, h, records, task, cnt, res, obs):
   exp(-(e / sigma)^2) (1 - w min(c, 1)) (e the RMS error in deg over the good steps, c the
   charge over nstep times the top charge), the time and error after the step, the episode's
   totals, and the observation after the step. ``task`` as :func:`_observe` takes it."""
-  floats = task[1]
+  floats = task[1]  # (ref_at_bounds, floats, ...): the episode's settings
   good = int(res[RES_GOOD])
   status = ENV_RUNNING
   if good < nstep:
@@ -262,7 +262,7 @@ def _env_step_single(action, k, h, mj, delivery, sensor, schedule, task, outputs
   or STEP_BAD_ACTION / STEP_ACT_DYN_TAKEN / STEP_PASSIVE_TAKEN having changed nothing."""
   addresses, ctrl, userdata, time_view, qpos, qvel, act = mj
   slots, ref, bounds = schedule
-  floats, ints = task[1], task[2]
+  floats, ints = task[1], task[2]  # (ref_at_bounds, floats, ints, obs_low, obs_high)
   control, delivered, records, log, res, obs = outputs
   ok, clipped, cmd_q, cmd_h, pw = command(action, floats, ints)
   if not ok:
@@ -288,7 +288,7 @@ def _env_step_single(action, k, h, mj, delivery, sensor, schedule, task, outputs
   segment_sense(n0, n_ok, h, records, (ints[EI_ANGLE], ints[EI_VELOCITY]), sensor, ref,
                 delivered, log, res)
   res[RES_ACTION_CLIPPED] = 1.0 if clipped else 0.0
-  conclude(k, n0, nstep, h, records, task, delivery[5], res, obs)
+  conclude(k, n0, nstep, h, records, task, delivery[5], res, obs)  # delivery[5]: its counters
   return STEP_DONE
 
 

@@ -36,16 +36,16 @@ from gymnasium.vector import AutoresetMode
 
 from fesmj.envs.episode import Episode
 from fesmj.envs.kernel import batch_inputs, batch_sense
-
-#: The stacked arrays of the delivery stage and of the sensor, in the kernels' order.
-DELIVERY = ("di", "df", "stim", "cmd_buf", "pulse_buf", "cnt")
-SENSOR = ("si", "sf", "angle_buf", "sst", "noise")
 from fesmj.envs.options import CONTROL_SPEC, RECORD_SPEC, EnvOptions
 from fesmj.envs.task import KneeTask
 from fesmj.envs.knee import callback_blocks, initial_record, installed
 from fesmj.errors import InputError
 
 __all__ = ["KneeFESVectorEnv"]
+
+#: The stacked arrays of the delivery stage and of the sensor, in the kernels' order.
+DELIVERY = ("di", "df", "stim", "cmd_buf", "pulse_buf", "cnt")
+SENSOR = ("si", "sf", "angle_buf", "sst", "noise")
 
 #: Most sub-envs of one vector env [choice]: 4,096, far more than MuJoCo's thread pool steps
 #: usefully on one machine (per env step the batch loops over them), so that ``num_envs`` cannot

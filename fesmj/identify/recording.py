@@ -31,8 +31,8 @@ the stimulator could not deliver (:func:`fesmj.stimulator.check_command` against
 :class:`~fesmj.stimulator.StimulationParams`), a noise SD outside :data:`NOISE_SD_RANGE`, a
 header key of the other kind of recording, a file over :data:`MAX_RECORDING_BYTES` or
 :data:`MAX_RECORDING_ROWS` lines (refused before it is parsed). The angles are checked against
-the knee's joint range where the knee is known (:func:`fesmj.identify.replay.check_recording`). A UTF-8
-byte-order mark (a spreadsheet's) is skipped.
+the knee's joint range where the knee is known (:func:`fesmj.identify.replay.check_recording`).
+A UTF-8 byte-order mark (a spreadsheet's) is skipped.
 
 :func:`recording_bytes` writes a header value's characters that are not printable (a line break
 in a file name that ``fesmj record`` notes in ``command``) as Python escapes (``\\n``), so

@@ -195,11 +195,11 @@ def run_compiled(plant, stim, controller, reference, *, backend: str, duration_s
     passive = (compiled_passive_callbacks(plant)
                if plant.params.joint.passive_moment is not PassiveMoment.NONE
                else contextlib.nullcontext())
+    mj = (mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
+          d.userdata, clock, plant.state_addresses())
     start = time.perf_counter()
     loop = _cached(mujoco_loop)
     with callbacks, passive:
-      mj = (mj_step_address(), m._address, d._address, d.qpos, d.qvel, d.act, d.ctrl,
-            d.userdata, clock, plant.state_addresses())
       status, n_rows, n_at = loop(mj, ints, h, control, delivery, sensor, rows, log)
     wall = time.perf_counter() - start
     result = build_result(rows[:n_rows], plant, Backend.MUJOCO, wall, stepper.warnings(),
