@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from fesmj.layouts import N_STATE, STATE_NAMES, pack_plant
+from fesmj.layouts import N_STATE, OMEGA, THETA, pack_plant
 from fesmj.plant.params import PlantParams
 from fesmj.records import documented, quantity, validate_fields
 from fesmj.stimulator import StimulationMode, StimulationParams
@@ -47,8 +47,6 @@ __all__ = ["TwinPredictor", "ObserverParams", "MODEL_STEP_S"]
 #: analytic backend within 0.004 deg over 2 s of the clinical steps,
 #: tests/test_pulse_controllers.py).
 MODEL_STEP_S = 1e-4
-#: The knee angle's and velocity's places in the twin's state (fesmj.layouts.STATE_NAMES).
-THETA, OMEGA = STATE_NAMES.index("theta"), STATE_NAMES.index("omega")
 
 
 def _inputs(t, times, cur, delay, stage):

@@ -13,48 +13,57 @@ definition and a slot can never be read under another meaning. Every slot consta
   :data:`STATE_NAMES` order, the inputs U = (u_q, alpha_q, u_h, alpha_h), the command.
 - :class:`LoopStatus`: how a compiled loop ended.
 
-May use: the standard library only.
+May use: :mod:`fesmj.state`.
 """
 
 from __future__ import annotations
 
 import enum
 
+# The state's layouts follow from its one declaration (fesmj.state).
+from fesmj.state import (ACT_SLOTS, FATIGUE_ONLY_INDEX, MUSCLE_STATE_INDEX,  # noqa: F401
+                         N_ACT, N_STATE, OMEGA, STATE_IN_MUJOCO, STATE_NAMES, STATE_SOURCES,
+                         THETA)
+
 __all__ = ["STATE_NAMES", "N_STATE", "STATE_IN_MUJOCO", "STATE_SOURCES", "PLANT_LAYOUT",
-           "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus", "pack_plant"]
+           "DYNPRM_SLOTS", "ROW_LAYOUT", "N_ROW_COLUMNS", "LoopStatus", "pack_plant"]
 
-#: Names of the analytic state vector's entries, in order (paper section II-C): contractile
-#: stiffness (N/m) and force (N) of quadriceps and hamstrings, knee flexion (rad), its rate
-#: (rad/s); then the fatigue phi = 1 - mu (-, 0 rested; mu the fitness) of quadriceps and
-#: hamstrings (:class:`fesmj.plant.params.FatigueParams`, a fesmj extension).
-STATE_NAMES = ("k_q", "k_h", "F_q", "F_h", "theta", "omega", "phi_q", "phi_h")
-N_STATE = len(STATE_NAMES)
-
-#: Where each state of :data:`STATE_NAMES` lives in MuJoCo's mjData: ``("act", muscle,
-#: slot)`` (muscle 0 the quadriceps, 1 the hamstrings; slot a name of
-#: :data:`fesmj.plant.params.ACT_SLOTS`, the actuator's activation states in ``act`` order) or
-#: ``("qpos",)``, ``("qvel",)`` for the knee hinge. Read by :meth:`fesmj.plant.model.Plant.
-#: state_addresses`, which the MuJoCo stepper and the compiled loop read the state through.
-STATE_IN_MUJOCO = (("act", 0, "stiffness"), ("act", 1, "stiffness"), ("act", 0, "force"),
-                   ("act", 1, "force"), ("qpos",), ("qvel",), ("act", 0, "fatigue"),
-                   ("act", 1, "fatigue"))
-#: The arrays of mjData :meth:`fesmj.plant.model.Plant.state_addresses` codes (0, 1, 2).
-STATE_SOURCES = ("act", "qpos", "qvel")
+#: Names of the MJCF ``dynprm`` slots of a fesmj muscle actuator, in slot order (knee.xml), and
+#: of a muscle's block of the packed plant (:data:`PLANT_LAYOUT`): the parameters the muscle law
+#: reads (:func:`fesmj.plant.muscle.muscle_rates`) at an offset, in MuJoCo's ``dynprm`` and in
+#: the twin alike. ``fatigue.*`` are the fields of its
+#: :class:`fesmj.plant.params.FatigueParams` (``fatigue.model`` as 0 none, 1 riener).
+DYNPRM_SLOTS = ("max_force_n", "max_stiffness_n_per_m", "series_stiffness_n_per_m",
+                "contractile_length_m", "series_length_m", "electromechanical_delay_s",
+                "fatigue.model", "fatigue.minimum_fitness", "fatigue.fatigue_time_s",
+                "fatigue.recovery_time_s")
+N_MUSCLE_PARAMS = len(DYNPRM_SLOTS)
+MP_MAX_FORCE = DYNPRM_SLOTS.index("max_force_n")
+MP_MAX_STIFFNESS = DYNPRM_SLOTS.index("max_stiffness_n_per_m")
+MP_SERIES_STIFFNESS = DYNPRM_SLOTS.index("series_stiffness_n_per_m")
+MP_CONTRACTILE_LENGTH = DYNPRM_SLOTS.index("contractile_length_m")
+MP_FATIGUE_MODEL = DYNPRM_SLOTS.index("fatigue.model")
+MP_MIN_FITNESS = DYNPRM_SLOTS.index("fatigue.minimum_fitness")
+MP_FATIGUE_TIME = DYNPRM_SLOTS.index("fatigue.fatigue_time_s")
+MP_RECOVERY_TIME = DYNPRM_SLOTS.index("fatigue.recovery_time_s")
+#: Each muscle state's place in a muscle's ``act`` (:data:`fesmj.state.ACT_SLOTS`).
+ACT_STIFFNESS = ACT_SLOTS.index("stiffness")
+ACT_FATIGUE = ACT_SLOTS.index("fatigue")
+ACT_FORCE = ACT_SLOTS.index("force")
 
 #: Record path (in :class:`fesmj.plant.params.PlantParams`) of each slot of the packed plant vector.
 PLANT_LAYOUT = (
     "geometry.pulley_radius_m", "geometry.thigh_length_m", "geometry.hamstrings_insertion_m",
-    "quadriceps.max_force_n", "quadriceps.max_stiffness_n_per_m",
-    "quadriceps.series_stiffness_n_per_m", "quadriceps.contractile_length_m",
-    "hamstrings.max_force_n", "hamstrings.max_stiffness_n_per_m",
-    "hamstrings.series_stiffness_n_per_m", "hamstrings.contractile_length_m",
+    *(f"quadriceps.{slot}" for slot in DYNPRM_SLOTS),
+    *(f"hamstrings.{slot}" for slot in DYNPRM_SLOTS),
     "body.mass_kg", "gravity_m_s2", "body.com_m", "body.inertia_kgm2", "joint.damping_nms",
-    "quadriceps.fatigue.model", "quadriceps.fatigue.minimum_fitness",
-    "quadriceps.fatigue.fatigue_time_s", "quadriceps.fatigue.recovery_time_s",
-    "hamstrings.fatigue.model", "hamstrings.fatigue.minimum_fitness",
-    "hamstrings.fatigue.fatigue_time_s", "hamstrings.fatigue.recovery_time_s",
     "joint.passive_moment", "joint.hip_angle_deg", "joint.ankle_angle_deg",
 )
+#: Where each muscle's block of :data:`DYNPRM_SLOTS` starts in the packed plant (quadriceps,
+#: hamstrings): the offset the muscle law reads its parameters at.
+Q_MUSCLE = PLANT_LAYOUT.index("quadriceps.max_force_n")
+H_MUSCLE = PLANT_LAYOUT.index("hamstrings.max_force_n")
+MUSCLE_OFFSETS = (Q_MUSCLE, H_MUSCLE)
 
 PULLEY_RADIUS = PLANT_LAYOUT.index("geometry.pulley_radius_m")
 THIGH_LENGTH = PLANT_LAYOUT.index("geometry.thigh_length_m")

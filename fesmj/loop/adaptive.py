@@ -14,7 +14,8 @@ from typing import Callable
 import numpy as np
 
 from fesmj.errors import InputError, JointRangeExceeded, SimulationDiverged
-from fesmj.layouts import N_STATE, STATE_NAMES, pack_plant
+from fesmj.layouts import (FATIGUE_ONLY_INDEX, N_STATE, OMEGA, STATE_NAMES, THETA,
+                           pack_plant)
 from fesmj.loop.results import (Backend, KneeState, SimResult, build_result, check_step_counts,
                                 steps_for)
 from fesmj.plant.model import Plant
@@ -67,16 +68,25 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
     out = deliver(n, cmd.current_q_ma, cmd.current_h_ma, cmd.pulse_width_us, *stage)
     per_step.append((tuple(float(v) for v in out[:4]), tuple(float(v) for v in out[4:])))
   rows: list[tuple] = []
-  # Without fatigue the fitness stays 1 (zero rate): solve the six other states only, so that
-  # the solver's error norm, and so its steps, are those of the paper's plant.
+  # Without fatigue the fitness stays 1 (zero rate): solve the other states only, so that the
+  # solver's error norm, and so its steps, are those of the paper's plant.
   fatigue = params.quadriceps.fatigue.model.value != "none" or \
       params.hamstrings.fatigue.model.value != "none"
-  size = N_STATE if fatigue else N_STATE - 2
-  rested = tuple(initial.as_vector()[size:])
-  x = np.array(initial.as_vector()[:size])
+  solved = [i for i in range(N_STATE) if fatigue or i not in FATIGUE_ONLY_INDEX]
+  theta = solved.index(THETA)
+  omega = solved.index(OMEGA)
+  full = list(initial.as_vector())
+  x = np.array([full[i] for i in solved])
+
+  def state_of(y) -> tuple:
+    """The whole state vector with the solved states ``y`` (the others at rest)."""
+    for i, value in zip(solved, y):
+      full[i] = value
+    return tuple(full)
 
   def rhs(y, u):
-    return twin_kernel.rhs((*y, *rested), u[0], u[1], u[2], u[3], packed)[:size]
+    dx = twin_kernel.rhs(state_of(y), u[0], u[1], u[2], u[3], packed)
+    return [dx[i] for i in solved]
   n = 0
   while n < n_steps:
     u, cmd = per_step[n]
@@ -92,18 +102,19 @@ def simulate_adaptive(plant: Plant, stim: StimulationParams,
                     method="DOP853", t_eval=t_eval, rtol=rtol, atol=atol)
     if not sol.success:
       raise SimulationDiverged(f"solve_ivp failed: {sol.message}", time_s=n * h,
-                               state=dict(zip(STATE_NAMES, (*x, *rested))))
-    outside = np.flatnonzero((sol.y[4] < lo) | (sol.y[4] > hi))
+                               state=dict(zip(STATE_NAMES, state_of(x))))
+    outside = np.flatnonzero((sol.y[theta] < lo) | (sol.y[theta] > hi))
     if outside.size:
       j = outside[0]
       raise JointRangeExceeded(
-          f"knee angle {math.degrees(sol.y[4, j]):.4g} deg left the joint range; the analytic "
+          f"knee angle {math.degrees(sol.y[theta, j]):.4g} deg left the joint range; the analytic "
           "twin has no joint-limit model", time_s=float(sol.t[j]),
-          state=dict(zip(STATE_NAMES, (*sol.y[:, j], *rested))))
+          state=dict(zip(STATE_NAMES, state_of(sol.y[:, j]))))
     for j, k in enumerate(record_n):
       if k < m or k == n_steps:
         uk, ck = per_step[min(k, n_steps - 1)]
-        rows.append((k * h, *sol.y[:, j], *rested, *uk, *ck, sol.y[4, j], sol.y[5, j]))
+        rows.append((k * h, *state_of(sol.y[:, j]), *uk, *ck, sol.y[theta, j],
+                     sol.y[omega, j]))
     x = sol.y[:, -1]
     n = m
   return build_result(rows, plant, Backend.ANALYTIC, time.perf_counter() - start, {},

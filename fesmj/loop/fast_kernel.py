@@ -31,27 +31,29 @@ from fesmj.plant import compiled_kernels as _plant_kernels
 from fesmj.twin import kernel as _twin
 from fesmj.jit import compile_function as _compiled
 from fesmj.layouts import (DEL_CONTROL_ON_PULSES, DEL_FREQUENCY, INT_ACTUATOR_H, INT_ACTUATOR_Q,
-                           INT_CONTROL_STEPS, INT_N_STEPS, INT_RECORD_EVERY, N_STATE,
+                           INT_CONTROL_STEPS, INT_N_STEPS, INT_RECORD_EVERY, N_STATE, OMEGA,
                            ROW_ANGLE_MEASURED, ROW_CURRENT_H, ROW_CURRENT_Q, ROW_INPUTS,
                            ROW_PULSE_WIDTH, ROW_STATE, ROW_TIME, ROW_VELOCITY_ESTIMATED,
-                           STATUS_BAD_COMMAND, STATUS_DIVERGED, STATUS_LEFT_RANGE, STATUS_OK)
+                           STATUS_BAD_COMMAND, STATUS_DIVERGED, STATUS_LEFT_RANGE, STATUS_OK,
+                           THETA)
 
 # The Python path's own functions, compiled (no copies): the stimulator...
 recruited_fraction = _compiled(_stimulator.recruited_fraction)
 chemical_rate = _compiled(_stimulator.chemical_rate)
 # ... and the twin's one numeric kernel (fesmj.twin.kernel), around the muscle's and the passive
 # knee's laws as the compiled callbacks take them (compiled once, fesmj.plant.compiled_kernels).
-contractile_rates = _plant_kernels.contractile_rates_jit
-fatigue_rate = _plant_kernels.fatigue_rate_jit
+muscle_rates = _plant_kernels.muscle_rates_jit
 tendon_force = _compiled(_muscle.tendon_force)
 hamstrings_moment_arm = _compiled(_twin.hamstrings_moment_arm)
 passive_knee_moment = _plant_kernels.passive_knee_moment_jit
-rhs = _compiled(_twin.rhs, contractile_rates=contractile_rates, fatigue_rate=fatigue_rate,
-                tendon_force=tendon_force, hamstrings_moment_arm=hamstrings_moment_arm,
-                passive_knee_moment=passive_knee_moment)
-_stage = _compiled(_twin._stage)
-rk4_step = _compiled(_twin.rk4_step, rhs=rhs, _stage=_stage)
-semi_implicit_euler_step = _compiled(_twin.semi_implicit_euler_step, rhs=rhs)
+# The kernels generated over the state's declaration (fesmj.state), compiled.
+_generated = {name: _compiled(function) for name, function in _twin.GENERATED.items()}
+rhs = _compiled(_twin.rhs, muscle_rates=muscle_rates, tendon_force=tendon_force,
+                hamstrings_moment_arm=hamstrings_moment_arm,
+                passive_knee_moment=passive_knee_moment, **_generated)
+rk4_step = _compiled(_twin.rk4_step, rhs=rhs, **_generated)
+semi_implicit_euler_step = _compiled(_twin.semi_implicit_euler_step, rhs=rhs, **_generated)
+muscle_rk4_step = _compiled(_twin.muscle_rk4_step, muscle_rates=muscle_rates, **_generated)
 
 
 # ... and the loop's sensor and delivery stages (fesmj.loop.delivery).
@@ -131,7 +133,7 @@ def _before_step(n, h, ints, x, at, held, control, delivery, sensor, rows, log):
   cps, rec_every = ints[INT_CONTROL_STEPS], ints[INT_RECORD_EVERY]
   t = n * h
   ok = True
-  measured = sense(n, x[4], x[5], si, sf, angle_buf, sst, noise)
+  measured = sense(n, x[THETA], x[OMEGA], si, sf, angle_buf, sst, noise)
   if control_instant(n, cps, di[DEL_CONTROL_ON_PULSES] != 0, h, df[DEL_FREQUENCY]):
     u, last, cur_q, cur_h = control_sample(u, last, n == 0, measured[0], measured[1], ref[k, 0],
                                            ref[k, 1], law, alloc)

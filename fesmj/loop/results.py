@@ -7,8 +7,8 @@ last inputs). Muscle axes are ``(quadriceps, hamstrings)``. Angles in rad (``ang
 degrees), forces in N, currents in mA, pulse widths in us. Recorded rows follow
 :data:`fesmj.layouts.ROW_LAYOUT`.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
-numpy.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.plant`, :mod:`fesmj.state`,
+:mod:`fesmj.stimulator`, numpy.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from fesmj import layouts
 from fesmj.errors import InputError
 from fesmj.plant.model import Plant
 from fesmj.plant.params import PlantParams
+from fesmj.state import JOINT_STATES, MUSCLE_STATES, record_columns, state_vector
 from fesmj.stimulator import MuscleInputs, StimulationCommand
 
 __all__ = ["Backend", "KneeState", "SimResult", "CommandSource", "open_loop", "period_to_steps",
@@ -47,10 +48,10 @@ class KneeState:
   fitness: tuple[float, float] = (1.0, 1.0)
 
   def as_vector(self) -> list[float]:
-    """Analytic state vector, layout :data:`fesmj.twin.analytic.STATE_NAMES`."""
-    return [self.stiffness_n_per_m[0], self.stiffness_n_per_m[1], self.force_n[0],
-            self.force_n[1], self.angle_rad, self.velocity_rad_s, 1.0 - self.fitness[0],
-            1.0 - self.fitness[1]]
+    """Analytic state vector, layout :data:`fesmj.layouts.STATE_NAMES` (each field named by a
+    state's ``record`` in :mod:`fesmj.state`)."""
+    return state_vector({j.record: getattr(self, j.record) for j in JOINT_STATES},
+                        {m.record: getattr(self, m.record) for m in MUSCLE_STATES})
 
   def check(self, params: PlantParams) -> None:
     lo, hi = params.range_rad
@@ -210,17 +211,14 @@ def backend_of(value: Backend | str) -> Backend:
 def build_result(rows, plant: Plant, backend: Backend, wall_s: float,
                   warnings: dict[str, int], *, integrator: str | None = None,
                   clipped_commands: int = 0, pulses: int = 0) -> SimResult:
-  """A :class:`SimResult` from recorded rows (a sequence of rows or an (N, 18) array), one row
+  """A :class:`SimResult` from recorded rows (a sequence of rows or an (N, N_ROW_COLUMNS) array), one row
   per recorded step in :data:`fesmj.layouts.ROW_LAYOUT`."""
   a = np.array(rows, dtype=float).reshape(-1, layouts.N_ROW_COLUMNS)
   s = layouts.ROW_STATE
-  k_q, k_h, f_q, f_h, theta, omega, phi_q, phi_h = range(s, s + layouts.N_STATE)
   u = layouts.ROW_INPUTS
   u_q, alpha_q, u_h, alpha_h = range(u, u + 4)
   return SimResult(
-      time_s=a[:, layouts.ROW_TIME], angle_rad=a[:, theta], velocity_rad_s=a[:, omega],
-      stiffness_n_per_m=a[:, [k_q, k_h]], force_n=a[:, [f_q, f_h]],
-      fitness=1.0 - a[:, [phi_q, phi_h]],
+      time_s=a[:, layouts.ROW_TIME], **record_columns(a[:, s:s + layouts.N_STATE]),
       chemical_input_per_s=a[:, [u_q, u_h]], alpha=a[:, [alpha_q, alpha_h]],
       current_ma=a[:, [layouts.ROW_CURRENT_Q, layouts.ROW_CURRENT_H]],
       pulse_width_us=a[:, layouts.ROW_PULSE_WIDTH],

@@ -38,6 +38,7 @@ from fesmj.loop.results import (MAX_PHYSICS_STEPS, Backend, CommandSource, KneeS
                                 backend_of, build_result, check_step_counts, steps_for,
                                 open_loop, period_to_steps)
 from fesmj.loop.steppers import TwinMethod, TwinStepper, MujocoStepper
+from fesmj.layouts import OMEGA, THETA
 from fesmj.plant.callbacks import muscle_callbacks
 from fesmj.plant.model import Plant
 from fesmj.sensors import SensorParams
@@ -182,7 +183,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     cmd = None
     for n in range(n_steps):
       t = n * h
-      angle, rate = sense(n, x[4], x[5], pipe.si, pipe.sf, pipe.angle_buf, pipe.sst, pipe.noise)
+      angle, rate = sense(n, x[THETA], x[OMEGA], pipe.si, pipe.sf, pipe.angle_buf, pipe.sst,
+                          pipe.noise)
       measured = (float(angle), float(rate))  # plain floats for the controller (exact)
       if control_instant(n, cps, on_pulses, h, f):
         cmd = command(t, measured[0], measured[1])

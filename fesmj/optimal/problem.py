@@ -32,7 +32,8 @@ import casadi as ca
 import numpy as np
 
 from fesmj.errors import InputError
-from fesmj.layouts import H_MAX_FORCE, H_MAX_STIFFNESS, Q_MAX_FORCE, Q_MAX_STIFFNESS
+from fesmj.layouts import (H_MAX_FORCE, H_MAX_STIFFNESS, N_STATE, Q_MAX_FORCE, Q_MAX_STIFFNESS,
+                           STATE_NAMES)
 from fesmj.optimal.symbolic import Smoothing, chemical_on, rk4_segment, smooth_recruitment
 from fesmj.optimal.schedule import Segment
 
@@ -42,12 +43,12 @@ _DEG = 180.0 / math.pi
 #: Most RK4 substeps (nodes) one problem may have [choice]: the paper's 12 s steps problem has
 #: about 2,400 at the default 5 ms substep and about 120,000 at the replay's 1e-4 s step.
 #: Each node is a symbolic RK4 step and a tracked angle, and every segment has at least one, so
-#: the bound also bounds the decision variables (8 per segment, 2 per command); it is checked
+#: the bound also bounds the decision variables (N_STATE per segment, 2 per command); it is checked
 #: before anything is built (``opt.step_s=1e-9`` built for minutes).
 MAX_NODES = 150_000
-#: Most decision variables (8 states per segment, 2 currents per command) one problem may have
+#: Most decision variables (N_STATE states per segment, 2 currents per command) one problem may have
 #: [choice]: the 12 s steps problem has about 12,000 at the default 10 ms period and 120,000 at
-#: a 1 ms one. As a segment has 8, at most MAX_VARIABLES / 8 segments, under MAX_NODES / 2.
+#: a 1 ms one. As a segment has N_STATE (8), at most MAX_VARIABLES / 8 segments, under MAX_NODES / 2.
 MAX_VARIABLES = 200_000
 
 
@@ -71,7 +72,7 @@ def _check_size(segments, n_decided: int, timestep_s: float, step_s: float, step
   if not (math.isfinite(step_s) and step_s > 0):
     raise InputError(step_field, step_s, "a finite substep > 0 s")
   span = sum(seg.steps for seg in segments) * timestep_s
-  variables = 8 * (len(segments) + 1) + 2 * n_decided
+  variables = N_STATE * (len(segments) + 1) + 2 * n_decided
   if variables > MAX_VARIABLES:
     field, value = segments_field or ("segments", len(segments))
     raise InputError(field, value, f"at most {MAX_VARIABLES:,} decision variables in one "
@@ -89,7 +90,7 @@ def _check_size(segments, n_decided: int, timestep_s: float, step_s: float, step
 @dataclasses.dataclass(frozen=True)
 class Solution:
   """One IPOPT solve. Arrays: ``currents_ma`` (n_commands, 2) the decided currents (the fixed
-  ones included), ``states`` (n_segments + 1, 8) the shooting nodes, ``node_time_s`` and
+  ones included), ``states`` (n_segments + 1, N_STATE) the shooting nodes, ``node_time_s`` and
   ``node_angle_rad`` (n_nodes,) the predicted knee angle at every RK4 substep's end.
 
   ``objective`` is J (deg^2 plus the penalties), ``tracking_rms_deg`` the predicted RMS error;
@@ -175,7 +176,7 @@ class ShootingProblem:
   def _segment_function(self, steps: int, substeps: int) -> ca.Function:
     key = (steps, substeps)
     if key not in self._functions:
-      x, v = ca.SX.sym("x", 8), ca.SX.sym("v", 4)  # v = (on_q, alpha_q, on_h, alpha_h)
+      x, v = ca.SX.sym("x", N_STATE), ca.SX.sym("v", 4)  # v = (on_q, alpha_q, on_h, alpha_h)
       d = self.drive
       inputs = [(v[2 * i] * d.contraction_rate_per_s,
                  v[2 * i] * d.contraction_rate_per_s + (1 - v[2 * i]) * d.relaxation_rate_per_s,
@@ -211,14 +212,15 @@ class ShootingProblem:
     # Scaled decision variables (IPOPT converges poorly on N/m next to rad): each state over
     # its natural size (K0, F0, 1 rad, 10 rad/s, 1), each current over the ceiling.
     pk = self.plant
-    self._scale = np.array([pk[Q_MAX_STIFFNESS], pk[H_MAX_STIFFNESS], pk[Q_MAX_FORCE],
-                            pk[H_MAX_FORCE], 1.0, 10.0, 1.0, 1.0])
+    natural = dict(k_q=pk[Q_MAX_STIFFNESS], k_h=pk[H_MAX_STIFFNESS], F_q=pk[Q_MAX_FORCE],
+                   F_h=pk[H_MAX_FORCE], theta=1.0, omega=10.0, phi_q=1.0, phi_h=1.0)
+    self._scale = np.array([natural[name] for name in STATE_NAMES])
     sx = ca.DM(self._scale)
-    Xs = ca.MX.sym("X", 8, n_seg + 1)
+    Xs = ca.MX.sym("X", N_STATE, n_seg + 1)
     Us = ca.MX.sym("U", 2, n_dec)
     X = Xs * ca.repmat(sx, 1, n_seg + 1)
     U = Us * self.ceiling_ma
-    x0 = ca.MX.sym("x0", 8)
+    x0 = ca.MX.sym("x0", N_STATE)
     fixed = ca.MX.sym("fixed", 2, self.n_fixed)
     ref = ca.MX.sym("ref", len(self.node_time_s))
     slot = {c: j for j, c in enumerate(self.decided)}
@@ -250,8 +252,8 @@ class ShootingProblem:
     grad = ca.gradient(f + ca.dot(lam, gg), w) + lam_x
     self._kkt = ca.Function("kkt", [w, p, lam, lam_x], [grad, gg]).expand()
     lo, hi = angle_range_rad
-    lbx = np.full((8, n_seg + 1), -np.inf)
-    ubx = np.full((8, n_seg + 1), np.inf)
+    lbx = np.full((N_STATE, n_seg + 1), -np.inf)
+    ubx = np.full((N_STATE, n_seg + 1), np.inf)
     lbx[4, :], ubx[4, :] = lo, hi
     self._lbx = np.concatenate([lbx.ravel(order="F"), np.zeros(2 * n_dec)])
     self._ubx = np.concatenate([ubx.ravel(order="F"), np.ones(2 * n_dec)])
@@ -272,11 +274,11 @@ class ShootingProblem:
     return f
 
   def _single_shooting(self) -> ca.Function:
-    """(x0 (8,), currents (2, n_commands) mA, reference (n_nodes,) deg) -> (states (8,
+    """(x0 (N_STATE,), currents (2, n_commands) mA, reference (n_nodes,) deg) -> (states (N_STATE,
     n_segments + 1), theta (n_nodes,) rad, objective): the segments chained from x0 as one
     expanded function (a short problem's: the NMPC evaluates it at every pulse)."""
     if self._shooting is None:
-      x0 = ca.SX.sym("x0", 8)
+      x0 = ca.SX.sym("x0", N_STATE)
       cur = ca.SX.sym("I", 2, self.n_commands)
       ref = ca.SX.sym("ref", len(self.node_time_s))
       x, states, thetas = x0, [x0], []
@@ -324,7 +326,7 @@ class ShootingProblem:
     return -1
 
   def simulate(self, x0, currents_ma: np.ndarray) -> np.ndarray:
-    """The smoothed model's shooting nodes (n_segments + 1, 8) under ``currents_ma``
+    """The smoothed model's shooting nodes (n_segments + 1, N_STATE) under ``currents_ma``
     (n_commands, 2): a forward pass, the feasible start of a solve (a short problem's through
     the compiled single-shooting pass, a long one's segment by segment)."""
     if self._expand:
@@ -377,7 +379,7 @@ class ShootingProblem:
     iterations = stats.get("iterations", {})
     inf_du = iterations.get("inf_du", [math.nan])
     return Solution(
-        currents_ma=currents, states=w[:self._n_x].reshape(-1, 8) * self._scale,
+        currents_ma=currents, states=w[:self._n_x].reshape(-1, N_STATE) * self._scale,
         node_time_s=self.node_time_s.copy(), node_angle_rad=theta,
         objective=float(f), tracking_rms_deg=float(np.sqrt(np.dot(self.node_weight, err * err))),
         stationarity=float(np.max(np.abs(np.asarray(grad)))) if self._n_w else 0.0,

@@ -35,7 +35,7 @@ from fesmj.layouts import (ANKLE_ANGLE, COM, DAMPING, GRAVITY, H_CONTRACTILE_LEN
                            HAMSTRINGS_INSERTION, HIP_ANGLE, INERTIA, MASS, PASSIVE_MOMENT,
                            PULLEY_RADIUS, Q_CONTRACTILE_LENGTH, Q_FATIGUE_MODEL, Q_FATIGUE_TIME,
                            Q_MAX_FORCE, Q_MAX_STIFFNESS, Q_MIN_FITNESS, Q_RECOVERY_TIME,
-                           Q_SERIES_STIFFNESS, THIGH_LENGTH, N_STATE)
+                           Q_SERIES_STIFFNESS, STATE_NAMES, THIGH_LENGTH)
 from fesmj.records import documented, quantity, validate_fields
 
 __all__ = ["Smoothing", "symbolic_rhs", "smooth_recruitment", "chemical_on", "rk4_segment"]
@@ -130,17 +130,19 @@ def _smooth_tendon(f, s: Smoothing):
 
 
 def symbolic_rhs(x, inputs, p, smoothing: Smoothing):
-  """dx/dt (a CasADi column of 8) of the knee-muscle plant, :func:`fesmj.twin.kernel.rhs` with
-  the smoothed parts of the module docstring.
+  """dx/dt (a CasADi column of N_STATE) of the knee-muscle plant, :func:`fesmj.twin.kernel.rhs`
+  with the smoothed parts of the module docstring.
 
   Args:
-    x: the state, 8 entries in :data:`fesmj.layouts.STATE_NAMES` order.
+    x: the state, N_STATE entries in :data:`fesmj.layouts.STATE_NAMES` order.
     inputs: per muscle (quadriceps, hamstrings) (u_plus 1/s, u_abs 1/s, alpha -, on -):
       |u_ch|+, |u_ch|, the recruited fraction and whether u_ch > 0 (the fatigue's activation
       is alpha on), already smoothed by the caller.
     p: the packed plant parameters (plain floats, :func:`fesmj.layouts.pack_plant`).
   """
-  k_q, k_h, f_q, f_h, theta, omega, phi_q, phi_h = (x[i] for i in range(N_STATE))
+  v = {name: x[i] for i, name in enumerate(STATE_NAMES)}  # by name (fesmj.state)
+  k_q, k_h, f_q, f_h, phi_q, phi_h = v["k_q"], v["k_h"], v["F_q"], v["F_h"], v["phi_q"], v["phi_h"]
+  theta, omega = v["theta"], v["omega"]
   (up_q, ua_q, a_q, on_q), (up_h, ua_h, a_h, on_h) = inputs
   r = p[PULLEY_RADIUS]
   l0, lii = p[THIGH_LENGTH], p[HAMSTRINGS_INSERTION]
@@ -159,7 +161,9 @@ def symbolic_rhs(x, inputs, p, smoothing: Smoothing):
             + p[MASS] * p[GRAVITY] * p[COM] * ca.cos(theta) - p[DAMPING] * omega)
   if p[PASSIVE_MOMENT] != 0.0:
     torque = torque + _passive_moment(theta, p[HIP_ANGLE], p[ANKLE_ANGLE])
-  return ca.vertcat(dk_q, dk_h, df_q, df_h, omega, torque / p[INERTIA], dphi_q, dphi_h)
+  rates = dict(k_q=dk_q, k_h=dk_h, F_q=df_q, F_h=df_h, theta=omega, omega=torque / p[INERTIA],
+               phi_q=dphi_q, phi_h=dphi_h)
+  return ca.vertcat(*(rates[name] for name in STATE_NAMES))
 
 
 def rk4_segment(x, inputs, p, smoothing: Smoothing, duration_s, substeps: int):

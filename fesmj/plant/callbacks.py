@@ -6,13 +6,12 @@ dynamics only inside a ``with`` block, after the model is compiled (installing P
 before compiling can make loading fail, MuJoCo issues #1014 and #1376), bound to one model, and
 restores whatever was installed before in ``finally``, also on exceptions and when nested.
 
-Per muscle actuator ``i`` (layout in ``knee.xml``, :data:`fesmj.plant.params.ACT_SLOTS`):
-``act[adr] = k_c`` (N/m), ``act[adr+1] = phi`` (fatigue 1 - mu, -), ``act[adr+2] = F_c`` (N),
-``ctrl[i] = alpha``, ``userdata[i] = u_ch`` (1/s), ``actuator_velocity[i] = dL/dt`` (m/s, gear 1
-on the tendon). The contractile element receives the recruited fraction alpha mu
-(:class:`fesmj.plant.params.FatigueParams`; mu = 1 - phi = 1 without fatigue). With several
-activation states MuJoCo ignores the callback's return value, so the callback writes every
-``act_dot`` entry itself.
+Per muscle actuator ``i`` (layout in ``knee.xml``): ``act[adr:adr + N_ACT]`` its states in the
+order of :data:`fesmj.state.ACT_SLOTS` (k_c N/m, phi = 1 - mu -, F_c N), ``ctrl[i] = alpha``,
+``userdata[i] = u_ch`` (1/s), ``actuator_velocity[i] = dL/dt`` (m/s, gear 1 on the tendon),
+``dynprm[i]`` its parameters (:data:`fesmj.layouts.DYNPRM_SLOTS`); their rates are
+:func:`fesmj.plant.muscle.muscle_rates`. With several activation states MuJoCo ignores the
+callback's return value, so the callback writes every ``act_dot`` entry itself.
 
 :class:`passive_callbacks` adds the passive elastic knee moment
 (:func:`fesmj.plant.passive.passive_knee_moment` of ``qpos`` of the knee, at the hip and ankle
@@ -37,8 +36,8 @@ from fesmj.plant.callback_state import (CALLBACK_NAMES, ActDynBlock, PassiveBloc
 from fesmj.errors import FesmjError
 from fesmj.plant.model import (JOINT_NAME, MUSCLE_NAMES, Plant, check_muscle_actuators,
                                passive_numeric)
-from fesmj.plant.muscle import contractile_rates, fatigue_rate
-from fesmj.plant.params import ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS, DYNPRM_SLOTS
+from fesmj.plant.muscle import muscle_rates
+from fesmj.plant.params import DYNPRM_SLOTS, N_ACT
 from fesmj.plant.passive import passive_knee_moment
 
 __all__ = ["muscle_callbacks", "passive_callbacks", "installed_callbacks", "CALLBACK_NAMES",
@@ -64,17 +63,13 @@ class muscle_callbacks(ActDynBlock):  # noqa: N801 - used like a function: ``wit
     m = plant.model if isinstance(plant, Plant) else plant
     check_muscle_actuators(m)
     self._model = m
-    # (act address, F0, K0, K_s, L_c0, fatigue model, mu_min, T_fat, T_rec) per actuator id,
-    # read once from the MJCF dynprm slots named in fesmj.plant.params.DYNPRM_SLOTS.
+    # (act address, the ten MJCF dynprm values of fesmj.layouts.DYNPRM_SLOTS) per actuator id,
+    # read once.
     self._muscles: dict[int, tuple] = {}
     for name in MUSCLE_NAMES:
       i = m.actuator(name).id
-      p = m.actuator_dynprm[i]
-      self._muscles[i] = (int(m.actuator_actadr[i]),) + tuple(
-          float(p[DYNPRM_SLOTS.index(field)]) for field in (
-              "max_force_n", "max_stiffness_n_per_m", "series_stiffness_n_per_m",
-              "contractile_length_m", "fatigue.model", "fatigue.minimum_fitness",
-              "fatigue.fatigue_time_s", "fatigue.recovery_time_s"))
+      self._muscles[i] = (int(m.actuator_actadr[i]),
+                          tuple(float(v) for v in m.actuator_dynprm[i][:len(DYNPRM_SLOTS)]))
     self._previous: Callable | None = None
 
   def _act_dyn(self, m: mujoco.MjModel, d: mujoco.MjData, i: int) -> float:
@@ -84,19 +79,12 @@ class muscle_callbacks(ActDynBlock):  # noqa: N801 - used like a function: ``wit
       raise CallbackBindingError(
           "fesmj muscle callbacks bound to another model were called; run each model inside "
           "its own `with muscle_callbacks(plant):` block")
-    (adr, max_force, max_stiffness, series_stiffness, contractile_length, model, mu_min, t_fat,
-     t_rec) = self._muscles[i]
-    act = d.act
+    adr, prm = self._muscles[i]
     # Python floats: faster than NumPy scalars here, and overflow gives inf, which the
     # simulation loop reports as divergence with the time and state.
-    u, alpha, fatigue = float(d.userdata[i]), float(d.ctrl[i]), float(act[adr + ACT_FATIGUE])
-    stiffness_rate, force_rate = contractile_rates(
-        float(act[adr + ACT_STIFFNESS]), float(act[adr + ACT_FORCE]),
-        float(d.actuator_velocity[i]), u, alpha * (1.0 - fatigue), max_force, max_stiffness,
-        series_stiffness, contractile_length)
-    d.act_dot[adr + ACT_STIFFNESS] = stiffness_rate
-    d.act_dot[adr + ACT_FATIGUE] = fatigue_rate(fatigue, u, alpha, model, mu_min, t_fat, t_rec)
-    d.act_dot[adr + ACT_FORCE] = force_rate
+    d.act_dot[adr:adr + N_ACT] = muscle_rates(
+        d.act[adr:adr + N_ACT].tolist(), float(d.actuator_velocity[i]), float(d.userdata[i]),
+        float(d.ctrl[i]), prm, 0)
     return 0.0  # ignored by MuJoCo for actuators with more than one state
 
   def _installed(self):

@@ -247,8 +247,8 @@ def check_muscle_actuators(model: mujoco.MjModel) -> None:
     a = model.actuator(name)
     i = a.id
     fix = (f'<general name="{name}" class="muscle" tendon="{name}" .../> with the knee.xml '
-           'default class "muscle" (dyntype="user" actdim="3" gaintype="fixed" gainprm="-1" '
-           'biastype="none")')
+           f'default class "muscle" (dyntype="user" actdim="{len(ACT_SLOTS)}" gaintype="fixed" '
+           'gainprm="-1" biastype="none")')
     if (model.actuator_dyntype[i] != mujoco.mjtDyn.mjDYN_USER
         or model.actuator_actnum[i] != len(ACT_SLOTS)):
       raise InputError(f"MJCF actuator {name}", "dyntype/actdim",

@@ -7,6 +7,8 @@
 * :func:`tendon_force`: what the muscle transmits (tension only).
 * :func:`fatigue_rate`: Riener's fitness function, the muscle's fatigue and recovery (a fesmj
   extension; :class:`fesmj.plant.params.FatigueParams`).
+* :func:`muscle_rates`: the rates of all of one muscle's states (:mod:`fesmj.state`), in its
+  actuator's ``act`` order, from these laws.
 
 What drives it (recruitment alpha and chemical input u_ch from a stimulation command) is the
 stimulator's, :mod:`fesmj.stimulator`.
@@ -14,16 +16,20 @@ stimulator's, :mod:`fesmj.stimulator`.
 Units: stiffness k_c in N/m, force F_c in N, muscle-tendon velocity dL/dt in m/s, chemical input
 u in 1/s, alpha dimensionless.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.plant.params`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.plant.params`.
 """
 
 from __future__ import annotations
 
 import math
 
+from fesmj.layouts import (ACT_FATIGUE, ACT_FORCE, ACT_STIFFNESS, MP_CONTRACTILE_LENGTH,
+                           MP_FATIGUE_MODEL, MP_FATIGUE_TIME, MP_MAX_FORCE, MP_MAX_STIFFNESS,
+                           MP_MIN_FITNESS, MP_RECOVERY_TIME, MP_SERIES_STIFFNESS)
 from fesmj.plant.params import MuscleParams
 
-__all__ = ["contractile_rates", "reduced_form_rates", "tendon_force", "fatigue_rate"]
+__all__ = ["contractile_rates", "reduced_form_rates", "tendon_force", "fatigue_rate",
+           "muscle_rates"]
 
 
 def contractile_rates(stiffness: float, force: float, length_rate: float, u: float, alpha: float,
@@ -138,3 +144,32 @@ def fatigue_rate(fatigue: float, u: float, alpha: float, model: float, minimum_f
   a = alpha if u > 0.0 else 0.0
   return ((1.0 - minimum_fitness - fatigue) * a / fatigue_time_s
           - fatigue * (1.0 - a) / recovery_time_s)
+
+
+def muscle_rates(states, length_rate: float, u: float, alpha: float, prm, offset: int) -> tuple:
+  """The time derivatives of one muscle's states, in ``act`` order (the one law of a muscle's
+  states, :data:`fesmj.state.MUSCLE_STATES`; MuJoCo's callbacks, the twin and the isometric
+  validation all call it).
+
+  Args:
+    states: the muscle's states in ``act`` order (:data:`fesmj.state.ACT_SLOTS`: k_c N/m,
+      phi -, F_c N).
+    length_rate: dL/dt of its muscle-tendon unit (m/s).
+    u, alpha: its chemical input (1/s) and recruited fraction (-).
+    prm, offset: its parameters at ``prm[offset + i]``, slot i of
+      :data:`fesmj.layouts.DYNPRM_SLOTS` (MuJoCo's ``actuator_dynprm`` row, or the muscle's
+      block of the twin's packed plant).
+
+  Returns (dk_c/dt, dphi/dt, dF_c/dt) in ``act`` order: :func:`contractile_rates` with the
+  recruited fraction alpha (1 - phi) the fatigue leaves (MODEL.md section 4), and
+  :func:`fatigue_rate` driven by alpha itself.
+  """
+  fatigue = states[ACT_FATIGUE]
+  stiffness_rate, force_rate = contractile_rates(
+      states[ACT_STIFFNESS], states[ACT_FORCE], length_rate, u, alpha * (1.0 - fatigue),
+      prm[offset + MP_MAX_FORCE], prm[offset + MP_MAX_STIFFNESS],
+      prm[offset + MP_SERIES_STIFFNESS], prm[offset + MP_CONTRACTILE_LENGTH])
+  fatigue_rate_ = fatigue_rate(fatigue, u, alpha, prm[offset + MP_FATIGUE_MODEL],
+                               prm[offset + MP_MIN_FITNESS], prm[offset + MP_FATIGUE_TIME],
+                               prm[offset + MP_RECOVERY_TIME])
+  return (stiffness_rate, fatigue_rate_, force_rate)  # ACT_SLOTS order (tests/test_state.py)

@@ -12,7 +12,7 @@ damping and the muscle constants; :func:`fesmj.plant.model.read_plant_params` re
 name.
 The records here mirror it so that the analytic twin can run from the same numbers.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.records`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.records`.
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from importlib import resources
 from typing import Any, Mapping
 
 from fesmj.errors import InputError
+from fesmj.layouts import (ACT_FATIGUE, ACT_FORCE, ACT_SLOTS, ACT_STIFFNESS, N_ACT,  # noqa: F401
+                           DYNPRM_SLOTS)
 from fesmj.records import apply_overrides, documented, enum_quantity, quantity, validate_fields
 
 __all__ = [
@@ -177,19 +179,8 @@ class JointParams:
                        f"> range_min_deg = {self.range_min_deg:g} deg")
 
 
-#: Names of the MJCF ``dynprm`` slots of a fesmj muscle actuator, in slot order (knee.xml);
-#: ``fatigue.*`` are the fields of its :class:`FatigueParams` (``fatigue.model`` as 0 none,
-#: 1 riener).
-DYNPRM_SLOTS = ("max_force_n", "max_stiffness_n_per_m", "series_stiffness_n_per_m",
-                "contractile_length_m", "series_length_m", "electromechanical_delay_s",
-                "fatigue.model", "fatigue.minimum_fitness", "fatigue.fatigue_time_s",
-                "fatigue.recovery_time_s")
-#: A muscle actuator's activation states, in ``act`` order from its address (knee.xml
-#: ``actdim="3"``): contractile stiffness k_c (N/m), fatigue phi = 1 - mu (-, 0 rested, mu the
-#: fitness of :class:`FatigueParams`), contractile force F_c (N). F_c is last: MuJoCo's actuator
-#: force is gain * the last state. All three are zero at rest, MuJoCo's default state.
-ACT_SLOTS = ("stiffness", "fatigue", "force")
-ACT_STIFFNESS, ACT_FATIGUE, ACT_FORCE = range(3)
+# The MJCF dynprm slots of a muscle actuator (the muscle law's parameters) and its activation
+# states in act order, with their indices, are declared once in fesmj.layouts and fesmj.state.
 
 
 class FatigueModel(enum.Enum):

@@ -8,26 +8,85 @@ are; the compiled loop (:mod:`fesmj.loop.fast_kernel`) compiles these same funct
 Arguments: ``x`` the state (layout :data:`fesmj.layouts.STATE_NAMES`), the held inputs
 ``u_q, alpha_q, u_h, alpha_h`` (1/s, -, 1/s, -), ``h`` the step (s), ``p`` the packed plant
 parameters (:func:`fesmj.layouts.pack_plant`, slots named in :data:`fesmj.layouts.PLANT_LAYOUT`).
-Steppers return the next state as an 8-tuple.
+Steppers return the next state as a tuple in that layout. The element-wise parts of the steppers
+are generated from the state's declaration (:func:`fesmj.state.state_function`), so adding a
+state changes no line here.
 
-May use: :mod:`fesmj.layouts`, :mod:`fesmj.plant.muscle`, :mod:`fesmj.plant.passive`.
+May use: :mod:`fesmj.layouts`, :mod:`fesmj.plant.muscle`, :mod:`fesmj.plant.passive`,
+:mod:`fesmj.state`.
 """
 
 from __future__ import annotations
 
 import math
 
-from fesmj.layouts import (ANKLE_ANGLE, COM, DAMPING, GRAVITY, H_CONTRACTILE_LENGTH,
-                           H_FATIGUE_MODEL, H_FATIGUE_TIME, H_MAX_FORCE, H_MAX_STIFFNESS,
-                           H_MIN_FITNESS, H_RECOVERY_TIME, H_SERIES_STIFFNESS,
+from fesmj.layouts import (ACT_FORCE, ANKLE_ANGLE, COM, DAMPING, GRAVITY, H_MUSCLE,
                            HAMSTRINGS_INSERTION, HIP_ANGLE, INERTIA, MASS, PASSIVE_MOMENT,
-                           PULLEY_RADIUS, Q_CONTRACTILE_LENGTH, Q_FATIGUE_MODEL, Q_FATIGUE_TIME,
-                           Q_MAX_FORCE, Q_MAX_STIFFNESS, Q_MIN_FITNESS, Q_RECOVERY_TIME,
-                           Q_SERIES_STIFFNESS, THIGH_LENGTH)
-from fesmj.plant.muscle import contractile_rates, fatigue_rate, tendon_force
+                           PULLEY_RADIUS, Q_MUSCLE, THIGH_LENGTH)
+from fesmj.plant.muscle import muscle_rates, tendon_force
 from fesmj.plant.passive import passive_knee_moment
+from fesmj.state import (MUSCLE_STATE_INDEX, MUSCLE_STATES, MUSCLE_SUFFIXES, N_ACT, N_STATE, OMEGA, STATE_NAMES,
+                         THETA, state_function)
 
-__all__ = ["hamstrings_moment_arm", "rhs", "rk4_step", "semi_implicit_euler_step"]
+__all__ = ["hamstrings_moment_arm", "rhs", "rk4_step", "semi_implicit_euler_step",
+           "muscle_rk4_step", "GENERATED"]
+
+
+def _rk4_sum_elements(n):
+  return [f"x[{i}] + w * (k1[{i}] + 2.0 * k2[{i}] + 2.0 * k3[{i}] + k4[{i}])" for i in range(n)]
+
+
+# The element-wise kernels, generated over the state's declaration (fesmj.state): no kernel lists
+# the state by hand.
+_stage = state_function("_stage", "x, a, k", [f"x[{i}] + a * k[{i}]" for i in range(N_STATE)],
+                        "x + a k, component-wise (an RK4 stage's state).")
+_rk4_sum = state_function("_rk4_sum", "x, w, k1, k2, k3, k4", _rk4_sum_elements(N_STATE),
+                          "x + w (k1 + 2 k2 + 2 k3 + k4), component-wise (RK4's update).")
+_euler_sum = state_function(
+    "_euler_sum", "x, h, dx, omega_next",
+    [f"x[{i}] + h * omega_next" if i == THETA else "omega_next" if i == OMEGA
+     else f"x[{i}] + h * dx[{i}]" for i in range(N_STATE)],
+    "x + h dx, but theta + h omega_next and omega_next (MuJoCo's Euler update).")
+_quadriceps_states = state_function(
+    "_quadriceps_states", "x", [f"x[{i}]" for i in MUSCLE_STATE_INDEX[0]],
+    "The quadriceps' states of the state vector x, in act order.")
+_hamstrings_states = state_function(
+    "_hamstrings_states", "x", [f"x[{i}]" for i in MUSCLE_STATE_INDEX[1]],
+    "The hamstrings' states of the state vector x, in act order.")
+
+
+def _state_order_elements():
+  elements = []
+  for name in STATE_NAMES:
+    if name == "theta":
+      elements.append("theta_rate")
+    elif name == "omega":
+      elements.append("omega_rate")
+    else:
+      symbol, muscle = name.rsplit("_", 1)
+      slot = [s.symbol for s in MUSCLE_STATES].index(symbol)
+      elements.append(f"{muscle}[{slot}]")
+  return elements
+
+
+_in_state_order = state_function(
+    "_in_state_order", f"{', '.join(MUSCLE_SUFFIXES)}, theta_rate, omega_rate",
+    _state_order_elements(),
+    "The state vector's entries from each muscle's (act order) and the joint's.")
+_muscle_stage = state_function(
+    "_muscle_stage", "x, a, k", [f"x[{i}] + a * k[{i}]" for i in range(N_ACT)],
+    "x + a k over one muscle's states (act order).")
+_muscle_at_rest = state_function("_muscle_at_rest", "", ["0.0"] * N_ACT,
+                                 "One muscle's states at rest (act order): all zero.")
+_muscle_rk4_sum = state_function("_muscle_rk4_sum", "x, w, k1, k2, k3, k4",
+                                 _rk4_sum_elements(N_ACT), "RK4's update of one muscle's states.")
+
+#: The generated kernels by name, for :func:`fesmj.jit.compile_function` to bind compiled.
+GENERATED = dict(_stage=_stage, _rk4_sum=_rk4_sum, _euler_sum=_euler_sum,
+                 _quadriceps_states=_quadriceps_states, _hamstrings_states=_hamstrings_states,
+                 _in_state_order=_in_state_order, _muscle_stage=_muscle_stage,
+                 _muscle_at_rest=_muscle_at_rest,
+                 _muscle_rk4_sum=_muscle_rk4_sum)
 
 
 def hamstrings_moment_arm(theta, thigh_length, insertion):
@@ -39,44 +98,31 @@ def hamstrings_moment_arm(theta, thigh_length, insertion):
 
 
 def rhs(x, u_q, alpha_q, u_h, alpha_h, p):
-  """dx/dt of the knee-muscle plant (MODEL.md sections 2-4), as an 8-tuple.
+  """dx/dt of the knee-muscle plant (MODEL.md sections 2-4), in :data:`fesmj.state.STATE_NAMES`
+  order.
 
     I theta'' = -r F_q+ + d_h(theta) F_h+ + m g beta L1 cos(theta) - F_v theta' [+ M_p(theta)]
 
   (MODEL.md section 3, the paper's signs corrected by virtual work; F+ the tension-only tendon
   force, :func:`fesmj.plant.muscle.tendon_force`); muscle length rates dL_q/dt = r omega and
-  dL_h/dt = -d_h(theta) omega (MODEL.md section 4). Each contractile element receives the
-  recruited fraction alpha (1 - phi), phi its fatigue (:func:`fesmj.plant.muscle.fatigue_rate`;
-  phi = 0 and dphi/dt = 0 without fatigue), as MuJoCo's callback gives it. M_p, the passive
-  elastic moment (:func:`fesmj.plant.passive.passive_knee_moment`), is added only when the
-  plant's ``joint.passive_moment`` is not ``none`` (slot code not 0): the paper's knee keeps
-  its arithmetic to the last bit.
+  dL_h/dt = -d_h(theta) omega (MODEL.md section 4). Each muscle's states follow
+  :func:`fesmj.plant.muscle.muscle_rates`, its parameters the muscle's block of ``p``, as
+  MuJoCo's callback gives them. M_p, the passive elastic moment
+  (:func:`fesmj.plant.passive.passive_knee_moment`), is added only when the plant's
+  ``joint.passive_moment`` is not ``none`` (slot code not 0): the paper's knee keeps its
+  arithmetic to the last bit.
   """
-  k_q, k_h, f_q, f_h, theta, omega = x[0], x[1], x[2], x[3], x[4], x[5]
-  phi_q, phi_h = x[6], x[7]
+  theta, omega = x[THETA], x[OMEGA]
+  s_q, s_h = _quadriceps_states(x), _hamstrings_states(x)
   r = p[PULLEY_RADIUS]
   d_h = hamstrings_moment_arm(theta, p[THIGH_LENGTH], p[HAMSTRINGS_INSERTION])
-  dk_q, df_q = contractile_rates(k_q, f_q, r * omega, u_q, alpha_q * (1.0 - phi_q),
-                                 p[Q_MAX_FORCE], p[Q_MAX_STIFFNESS], p[Q_SERIES_STIFFNESS],
-                                 p[Q_CONTRACTILE_LENGTH])
-  dk_h, df_h = contractile_rates(k_h, f_h, -d_h * omega, u_h, alpha_h * (1.0 - phi_h),
-                                 p[H_MAX_FORCE], p[H_MAX_STIFFNESS], p[H_SERIES_STIFFNESS],
-                                 p[H_CONTRACTILE_LENGTH])
-  dphi_q = fatigue_rate(phi_q, u_q, alpha_q, p[Q_FATIGUE_MODEL], p[Q_MIN_FITNESS],
-                        p[Q_FATIGUE_TIME], p[Q_RECOVERY_TIME])
-  dphi_h = fatigue_rate(phi_h, u_h, alpha_h, p[H_FATIGUE_MODEL], p[H_MIN_FITNESS],
-                        p[H_FATIGUE_TIME], p[H_RECOVERY_TIME])
-  torque = (-r * tendon_force(f_q) + d_h * tendon_force(f_h)
+  rates_q = muscle_rates(s_q, r * omega, u_q, alpha_q, p, Q_MUSCLE)
+  rates_h = muscle_rates(s_h, -d_h * omega, u_h, alpha_h, p, H_MUSCLE)
+  torque = (-r * tendon_force(s_q[ACT_FORCE]) + d_h * tendon_force(s_h[ACT_FORCE])
             + p[MASS] * p[GRAVITY] * p[COM] * math.cos(theta) - p[DAMPING] * omega)
   if p[PASSIVE_MOMENT] != 0.0:
     torque = torque + passive_knee_moment(theta, p[HIP_ANGLE], p[ANKLE_ANGLE])
-  return (dk_q, dk_h, df_q, df_h, omega, torque / p[INERTIA], dphi_q, dphi_h)
-
-
-def _stage(x, a, k):
-  """x + a k, component-wise (an 8-tuple)."""
-  return (x[0] + a * k[0], x[1] + a * k[1], x[2] + a * k[2], x[3] + a * k[3],
-          x[4] + a * k[4], x[5] + a * k[5], x[6] + a * k[6], x[7] + a * k[7])
+  return _in_state_order(rates_q, rates_h, omega, torque / p[INERTIA])
 
 
 def rk4_step(x, u_q, alpha_q, u_h, alpha_h, h, p):
@@ -87,15 +133,7 @@ def rk4_step(x, u_q, alpha_q, u_h, alpha_h, h, p):
   k2 = rhs(_stage(x, half, k1), u_q, alpha_q, u_h, alpha_h, p)
   k3 = rhs(_stage(x, half, k2), u_q, alpha_q, u_h, alpha_h, p)
   k4 = rhs(_stage(x, h, k3), u_q, alpha_q, u_h, alpha_h, p)
-  w = h / 6.0
-  return (x[0] + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-          x[1] + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-          x[2] + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-          x[3] + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
-          x[4] + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
-          x[5] + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
-          x[6] + w * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
-          x[7] + w * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]))
+  return _rk4_sum(x, h / 6.0, k1, k2, k3, k4)
 
 
 def semi_implicit_euler_step(x, u_q, alpha_q, u_h, alpha_h, h, p, implicit_damping):
@@ -109,10 +147,20 @@ def semi_implicit_euler_step(x, u_q, alpha_q, u_h, alpha_h, h, p, implicit_dampi
   term).
   """
   dx = rhs(x, u_q, alpha_q, u_h, alpha_h, p)
-  acc = dx[5]
+  acc = dx[OMEGA]
   if implicit_damping:
     inertia = p[INERTIA]
     acc *= inertia / (inertia + h * p[DAMPING])
-  omega = x[5] + h * acc
-  return (x[0] + h * dx[0], x[1] + h * dx[1], x[2] + h * dx[2], x[3] + h * dx[3],
-          x[4] + h * omega, omega, x[6] + h * dx[6], x[7] + h * dx[7])
+  return _euler_sum(x, h, dx, x[OMEGA] + h * acc)
+
+
+def muscle_rk4_step(s, length_rate, u, alpha, h, prm, offset):
+  """One RK4 step (MuJoCo's tableau, as :func:`rk4_step`) of one muscle's states ``s`` (act
+  order) alone, its length rate and inputs held (:func:`fesmj.plant.muscle.muscle_rates`; the
+  isometric muscle of :mod:`fesmj.validation.isometric`)."""
+  half = 0.5 * h
+  k1 = muscle_rates(s, length_rate, u, alpha, prm, offset)
+  k2 = muscle_rates(_muscle_stage(s, half, k1), length_rate, u, alpha, prm, offset)
+  k3 = muscle_rates(_muscle_stage(s, half, k2), length_rate, u, alpha, prm, offset)
+  k4 = muscle_rates(_muscle_stage(s, h, k3), length_rate, u, alpha, prm, offset)
+  return _muscle_rk4_sum(s, h / 6.0, k1, k2, k3, k4)

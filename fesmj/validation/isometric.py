@@ -1,9 +1,9 @@
 """Isometric protocols on one muscle: the knee locked (muscle-tendon length constant), as a
 dynamometer holds it in the experiments fesmj is validated against.
 
-:func:`isometric_force` integrates one muscle's contractile element and fitness (the MuJoCo
-callback's and the twin's own laws, :func:`fesmj.plant.muscle.contractile_rates` and
-:func:`fesmj.plant.muscle.fatigue_rate`, with dL/dt = 0) by the classical RK4 at a fixed step,
+:func:`isometric_force` integrates one muscle's states (the MuJoCo callback's and the twin's
+own law, :func:`fesmj.plant.muscle.muscle_rates`, with dL/dt = 0) by the twin's RK4 step of one
+muscle (:func:`fesmj.twin.kernel.muscle_rk4_step`) at a fixed step,
 under the inputs (u_ch, alpha) of a pulse schedule (:func:`train_inputs`: the device's pulse
 clock, the pulse-train chemical input of MODEL.md section 5 and the electromechanical delay,
 as :mod:`fesmj.loop.delivery` gives them). The loop is compiled with numba where it is
@@ -12,7 +12,7 @@ installed (the same function, :func:`fesmj.jit.compile_function`), else it runs 
 Units: s, N, N/m, mA, us, Hz.
 
 May use: :mod:`fesmj.jit`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`, :mod:`fesmj.loop`,
-:mod:`fesmj.layouts`, :mod:`fesmj.sensors`, numpy.
+:mod:`fesmj.layouts`, :mod:`fesmj.sensors`, :mod:`fesmj.twin`, numpy.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ import math
 
 import numpy as np
 
-from fesmj.plant.muscle import contractile_rates, fatigue_rate
+from fesmj.layouts import ACT_FATIGUE, ACT_FORCE, N_ACT
+from fesmj.twin.kernel import _muscle_at_rest, muscle_rk4_step
 from fesmj.plant.params import MuscleParams
 from fesmj.stimulator import StimulationParams
 
@@ -69,54 +70,38 @@ def train_inputs(stim: StimulationParams, muscle: MuscleParams, *, current_ma: f
   return u, a
 
 
-def _integrate(u, alpha, h, f0, k0, ks, lc0, model, mu_min, t_fat, t_rec, out):
-  """RK4 of (k_c, phi, F_c) with dL/dt = 0 under per-step inputs (phi = 1 - fitness, the
-  callback's state); out (n + 1, 3)."""
-  k, phi, force = 0.0, 0.0, 0.0
-  out[0, 0], out[0, 1], out[0, 2] = k, phi, force
+def _integrate(u, alpha, h, prm, out):
+  """The muscle's states (act order, :data:`fesmj.state.ACT_SLOTS`) from rest, one RK4 step per
+  step of the inputs (:func:`fesmj.twin.kernel.muscle_rk4_step`, dL/dt = 0; parameters ``prm``
+  in :data:`fesmj.layouts.DYNPRM_SLOTS` order); out (n + 1, N_ACT)."""
+  s = _muscle_at_rest()
+  for j in range(out.shape[1]):
+    out[0, j] = s[j]
   for n in range(u.shape[0]):
-    un, an = u[n], alpha[n]
-    dk1, df1 = contractile_rates(k, force, 0.0, un, an * (1.0 - phi), f0, k0, ks, lc0)
-    dp1 = fatigue_rate(phi, un, an, model, mu_min, t_fat, t_rec)
-    k2, p2, f2 = k + 0.5 * h * dk1, phi + 0.5 * h * dp1, force + 0.5 * h * df1
-    dk2, df2 = contractile_rates(k2, f2, 0.0, un, an * (1.0 - p2), f0, k0, ks, lc0)
-    dp2 = fatigue_rate(p2, un, an, model, mu_min, t_fat, t_rec)
-    k3, p3, f3 = k + 0.5 * h * dk2, phi + 0.5 * h * dp2, force + 0.5 * h * df2
-    dk3, df3 = contractile_rates(k3, f3, 0.0, un, an * (1.0 - p3), f0, k0, ks, lc0)
-    dp3 = fatigue_rate(p3, un, an, model, mu_min, t_fat, t_rec)
-    k4, p4, f4 = k + h * dk3, phi + h * dp3, force + h * df3
-    dk4, df4 = contractile_rates(k4, f4, 0.0, un, an * (1.0 - p4), f0, k0, ks, lc0)
-    dp4 = fatigue_rate(p4, un, an, model, mu_min, t_fat, t_rec)
-    w = h / 6.0
-    k = k + w * (dk1 + 2.0 * dk2 + 2.0 * dk3 + dk4)
-    phi = phi + w * (dp1 + 2.0 * dp2 + 2.0 * dp3 + dp4)
-    force = force + w * (df1 + 2.0 * df2 + 2.0 * df3 + df4)
-    out[n + 1, 0], out[n + 1, 1], out[n + 1, 2] = k, phi, force
+    s = muscle_rk4_step(s, 0.0, u[n], alpha[n], h, prm, 0)
+    for j in range(out.shape[1]):
+      out[n + 1, j] = s[j]
   return out
 
 
 @functools.cache
 def _integrator():
-  """:func:`_integrate` compiled around the muscle's own compiled laws (compiled once, in
-  :mod:`fesmj.plant.compiled_kernels`), once per process."""
+  """:func:`_integrate` compiled around the twin's compiled muscle step (compiled once, in
+  :mod:`fesmj.loop.fast_kernel`), once per process."""
   from fesmj.jit import compile_function
-  from fesmj.plant import compiled_kernels
-  return compile_function(_integrate, contractile_rates=compiled_kernels.contractile_rates_jit,
-                          fatigue_rate=compiled_kernels.fatigue_rate_jit)
+  from fesmj.loop import fast_kernel
+  return compile_function(_integrate, muscle_rk4_step=fast_kernel.muscle_rk4_step,
+                          _muscle_at_rest=compile_function(_muscle_at_rest))
 
 
 def isometric_force(muscle: MuscleParams, u: np.ndarray, alpha: np.ndarray,
                     timestep_s: float) -> tuple[np.ndarray, np.ndarray]:
   """(F_c (N), fitness mu (-)) at every step (n + 1 values from rest) of an isometric muscle
   under per-step inputs (u, alpha)."""
-  fat = muscle.fatigue
-  out = np.empty((len(u) + 1, 3))
+  out = np.empty((len(u) + 1, N_ACT))
   _integrator()(np.asarray(u, float), np.asarray(alpha, float), float(timestep_s),
-                muscle.max_force_n, muscle.max_stiffness_n_per_m,
-                muscle.series_stiffness_n_per_m, muscle.contractile_length_m,
-                float(fat.model.value != "none"), fat.minimum_fitness, fat.fatigue_time_s,
-                fat.recovery_time_s, out)
-  return out[:, 2], 1.0 - out[:, 1]
+                np.array(muscle.to_dynprm(), float), out)
+  return out[:, ACT_FORCE], 1.0 - out[:, ACT_FATIGUE]
 
 
 def rise_time_s(t: np.ndarray, force: np.ndarray) -> float:
