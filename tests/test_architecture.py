@@ -100,11 +100,11 @@ def test_no_module_imports_another_modules_private_names():
 #: From the bottom: (layer, its modules by prefix, what it is). A module imports only from its
 #: own layer or those below. docs/architecture.md lists the same (checked below).
 LAYERS = (
-    ("foundations", ("fesmj.errors", "fesmj.version", "fesmj.records", "fesmj.layouts",
-                     "fesmj.jit", "fesmj.gl", "fesmj.presets", "fesmj.profiles", "fesmj.timing",
-                     "fesmj.user_code"),
-     "errors, the version, parameter records, array layouts, compilation, GL, presets, "
-     "profiles, timing, a user's code by name"),
+    ("foundations", ("fesmj.errors", "fesmj.version", "fesmj.records", "fesmj.state",
+                     "fesmj.layouts", "fesmj.jit", "fesmj.gl", "fesmj.presets", "fesmj.profiles",
+                     "fesmj.timing", "fesmj.user_code"),
+     "errors, the version, parameter records, the state's declaration, array layouts, "
+     "compilation, GL, presets, profiles, timing, a user's code by name"),
     ("parts", ("fesmj.plant", "fesmj.stimulator", "fesmj.sensors", "fesmj.scenarios"),
      "the knee and its muscles, the stimulator, the sensors, what a run is asked to do"),
     ("twin", ("fesmj.twin",), "the analytic twin's kernel"),

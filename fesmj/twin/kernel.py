@@ -29,7 +29,7 @@ from fesmj.state import (MUSCLE_STATE_INDEX, MUSCLE_STATES, MUSCLE_SUFFIXES, N_A
                          THETA, state_function)
 
 __all__ = ["hamstrings_moment_arm", "rhs", "rk4_step", "semi_implicit_euler_step",
-           "muscle_rk4_step", "GENERATED"]
+           "muscle_rk4_step", "muscle_at_rest", "GENERATED"]
 
 
 def _rk4_sum_elements(n):
@@ -76,7 +76,7 @@ _in_state_order = state_function(
 _muscle_stage = state_function(
     "_muscle_stage", "x, a, k", [f"x[{i}] + a * k[{i}]" for i in range(N_ACT)],
     "x + a k over one muscle's states (act order).")
-_muscle_at_rest = state_function("_muscle_at_rest", "", ["0.0"] * N_ACT,
+muscle_at_rest = state_function("muscle_at_rest", "", ["0.0"] * N_ACT,
                                  "One muscle's states at rest (act order): all zero.")
 _muscle_rk4_sum = state_function("_muscle_rk4_sum", "x, w, k1, k2, k3, k4",
                                  _rk4_sum_elements(N_ACT), "RK4's update of one muscle's states.")
@@ -85,7 +85,7 @@ _muscle_rk4_sum = state_function("_muscle_rk4_sum", "x, w, k1, k2, k3, k4",
 GENERATED = dict(_stage=_stage, _rk4_sum=_rk4_sum, _euler_sum=_euler_sum,
                  _quadriceps_states=_quadriceps_states, _hamstrings_states=_hamstrings_states,
                  _in_state_order=_in_state_order, _muscle_stage=_muscle_stage,
-                 _muscle_at_rest=_muscle_at_rest,
+                 muscle_at_rest=muscle_at_rest,
                  _muscle_rk4_sum=_muscle_rk4_sum)
 
 

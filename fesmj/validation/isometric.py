@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from fesmj.layouts import ACT_FATIGUE, ACT_FORCE, N_ACT
-from fesmj.twin.kernel import _muscle_at_rest, muscle_rk4_step
+from fesmj.twin.kernel import muscle_at_rest, muscle_rk4_step
 from fesmj.plant.params import MuscleParams
 from fesmj.stimulator import StimulationParams
 
@@ -74,7 +74,7 @@ def _integrate(u, alpha, h, prm, out):
   """The muscle's states (act order, :data:`fesmj.state.ACT_SLOTS`) from rest, one RK4 step per
   step of the inputs (:func:`fesmj.twin.kernel.muscle_rk4_step`, dL/dt = 0; parameters ``prm``
   in :data:`fesmj.layouts.DYNPRM_SLOTS` order); out (n + 1, N_ACT)."""
-  s = _muscle_at_rest()
+  s = muscle_at_rest()
   for j in range(out.shape[1]):
     out[0, j] = s[j]
   for n in range(u.shape[0]):
@@ -91,7 +91,7 @@ def _integrator():
   from fesmj.jit import compile_function
   from fesmj.loop import fast_kernel
   return compile_function(_integrate, muscle_rk4_step=fast_kernel.muscle_rk4_step,
-                          _muscle_at_rest=compile_function(_muscle_at_rest))
+                          muscle_at_rest=compile_function(muscle_at_rest))
 
 
 def isometric_force(muscle: MuscleParams, u: np.ndarray, alpha: np.ndarray,
