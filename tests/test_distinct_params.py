@@ -100,14 +100,19 @@ def test_a_swapped_plant_slot_in_the_compiled_twin_is_caught(monkeypatch, overri
 
 def test_a_swapped_dynprm_slot_in_the_compiled_callback_is_caught(monkeypatch, distinct_plant,
                                                                   distinct_stim):
-  from fesmj.plant import params
+  from fesmj import layouts
+  from fesmj.jit import compile_function
+  from fesmj.plant import compiled_kernels, muscle
   scen = SCENARIOS["alternating"].resolved(distinct_stim)
   source = fesmj.open_loop(scen.command)
   python = fesmj.simulate(distinct_plant, distinct_stim, source, duration_s=1.0,
                           acceleration="plain")
-  slots = list(params.DYNPRM_SLOTS)
-  slots[1], slots[2] = slots[2], slots[1]  # K0 <-> K_s in the generated callback
-  monkeypatch.setattr(params, "DYNPRM_SLOTS", tuple(slots))
+  # K0 <-> K_s read from the dynprm row by the law the generated callback calls (only there).
+  swapped = compile_function(muscle.muscle_rates, MP_MAX_STIFFNESS=layouts.MP_SERIES_STIFFNESS,
+                             MP_SERIES_STIFFNESS=layouts.MP_MAX_STIFFNESS,
+                             contractile_rates=compiled_kernels.contractile_rates_jit,
+                             fatigue_rate=compiled_kernels.fatigue_rate_jit)
+  monkeypatch.setattr(compiled_kernels, "muscle_rates_jit", swapped)
   swapped = fesmj.simulate(distinct_plant, distinct_stim, source, duration_s=1.0,
                            acceleration="compiled")
   assert not _identical(python, swapped)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fesmj.config import RunConfig
-from fesmj.layouts import pack_plant
+from fesmj.layouts import N_STATE, STATE_NAMES, pack_plant
 from fesmj.physical_limit import optimal_run, split_options
 from fesmj.optimal.symbolic import Smoothing, symbolic_rhs
 from fesmj.optimal.schedule import LoopTiming, loop_segments
@@ -30,16 +30,16 @@ def _params(preset, profile=None):
 @pytest.mark.parametrize("preset,profile", [("paper", None), (None, "clinical")])
 def test_symbolic_rhs_is_the_twin_kernel_away_from_the_kinks(preset, profile):
   p = _params(preset, profile)
-  x = ca.SX.sym("x", 8)
+  x = ca.SX.sym("x", N_STATE)
   inputs = [(ca.SX.sym(f"{m}{j}") for j in range(4)) for m in "qh"]
   inputs = [tuple(v) for v in inputs]
   flat = [v for pair in inputs for v in pair]
   fn = ca.Function("f", [x, *flat], [symbolic_rhs(x, inputs, p, TIGHT)])
   rng = np.random.default_rng(3)
   for _ in range(20):
-    state = [rng.uniform(100, 9000), rng.uniform(150, 8000), rng.uniform(-40, 900),
-             rng.uniform(20, 500), rng.uniform(0.3, 2.4), rng.uniform(-4, 5),
-             rng.uniform(0, 0.3), rng.uniform(0, 0.2)]
+    ranges = dict(k_q=(100, 9000), k_h=(150, 8000), F_q=(-40, 900), F_h=(20, 500),
+                  theta=(0.3, 2.4), omega=(-4, 5), phi_q=(0, 0.3), phi_h=(0, 0.2))
+    state = [rng.uniform(*ranges.get(name, (0.0, 1.0))) for name in STATE_NAMES]
     on_q, on_h = rng.integers(0, 2, size=2)
     a_q, a_h = rng.uniform(0.05, 0.95, size=2)
     u_q = 10.0 if on_q else -8.0

@@ -89,7 +89,8 @@ def test_the_generated_kernels_are_the_arithmetic_they_stand_for():
   # Each muscle's states gathered from, and placed back into, their declared places.
   assert kernel._quadriceps_states(x) == tuple(x[i] for i in state.MUSCLE_STATE_INDEX[0])
   assert kernel._hamstrings_states(x) == tuple(x[i] for i in state.MUSCLE_STATE_INDEX[1])
-  q, hm = (11.0, 12.0, 13.0), (21.0, 22.0, 23.0)
+  q = tuple(11.0 + j for j in range(state.N_ACT))
+  hm = tuple(21.0 + j for j in range(state.N_ACT))
   placed = kernel._in_state_order(q, hm, 31.0, 32.0)
   for m, rates in enumerate((q, hm)):
     for j, i in enumerate(state.MUSCLE_STATE_INDEX[m]):
@@ -122,8 +123,10 @@ def test_records_and_initial_states_follow_the_declaration():
                       force_n=(21.0, 22.0), fitness=(0.75, 0.5))
   x = initial.as_vector()
   named = dict(zip(state.STATE_NAMES, x))
-  assert named == dict(k_q=11.0, k_h=12.0, F_q=21.0, F_h=22.0, theta=1.2, omega=-0.3,
-                       phi_q=0.25, phi_h=0.5)
+  assert {name: named[name] for name in ("k_q", "k_h", "F_q", "F_h", "theta", "omega", "phi_q",
+                                         "phi_h")} == dict(k_q=11.0, k_h=12.0, F_q=21.0,
+                                                           F_h=22.0, theta=1.2, omega=-0.3,
+                                                           phi_q=0.25, phi_h=0.5)
   row = np.zeros(layouts.N_ROW_COLUMNS)
   row[layouts.ROW_STATE:layouts.ROW_STATE + state.N_STATE] = x
   result = build_result([row, row], fesmj.load_plant("paper"), fesmj.Backend.MUJOCO, 0.0, {})
