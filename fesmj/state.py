@@ -32,8 +32,8 @@ from typing import Callable, Mapping, Sequence
 
 __all__ = ["MuscleState", "JointState", "MUSCLE_STATES", "JOINT_STATES", "MUSCLE_SUFFIXES",
            "VECTOR_ORDER", "STATE_NAMES", "N_STATE", "ACT_SLOTS", "N_ACT", "THETA", "OMEGA",
-           "MUSCLE_STATE_INDEX", "FATIGUE_ONLY_INDEX", "STATE_IN_MUJOCO", "STATE_SOURCES", "state_function",
-           "state_vector", "record_columns"]
+           "MUSCLE_STATE_INDEX", "FATIGUE_ONLY_INDEX", "STATE_IN_MUJOCO", "STATE_SOURCES",
+           "state_function", "state_vector", "record_columns"]
 
 
 @dataclasses.dataclass(frozen=True)

@@ -211,8 +211,8 @@ def backend_of(value: Backend | str) -> Backend:
 def build_result(rows, plant: Plant, backend: Backend, wall_s: float,
                   warnings: dict[str, int], *, integrator: str | None = None,
                   clipped_commands: int = 0, pulses: int = 0) -> SimResult:
-  """A :class:`SimResult` from recorded rows (a sequence of rows or an (N, N_ROW_COLUMNS) array), one row
-  per recorded step in :data:`fesmj.layouts.ROW_LAYOUT`."""
+  """A :class:`SimResult` from recorded rows (a sequence of rows or an (N, N_ROW_COLUMNS)
+  array), one row per recorded step in :data:`fesmj.layouts.ROW_LAYOUT`."""
   a = np.array(rows, dtype=float).reshape(-1, layouts.N_ROW_COLUMNS)
   s = layouts.ROW_STATE
   u = layouts.ROW_INPUTS

@@ -48,7 +48,8 @@ _DEG = 180.0 / math.pi
 MAX_NODES = 150_000
 #: Most decision variables (N_STATE states per segment, 2 currents per command) one problem may have
 #: [choice]: the 12 s steps problem has about 12,000 at the default 10 ms period and 120,000 at
-#: a 1 ms one. As a segment has N_STATE (8), at most MAX_VARIABLES / 8 segments, under MAX_NODES / 2.
+#: a 1 ms one. As a segment has N_STATE (8), at most MAX_VARIABLES / 8 segments, under
+#: MAX_NODES / 2.
 MAX_VARIABLES = 200_000
 
 

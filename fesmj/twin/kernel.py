@@ -25,8 +25,8 @@ from fesmj.layouts import (ACT_FORCE, ANKLE_ANGLE, COM, DAMPING, GRAVITY, H_MUSC
                            PULLEY_RADIUS, Q_MUSCLE, THIGH_LENGTH)
 from fesmj.plant.muscle import muscle_rates, tendon_force
 from fesmj.plant.passive import passive_knee_moment
-from fesmj.state import (MUSCLE_STATE_INDEX, MUSCLE_STATES, MUSCLE_SUFFIXES, N_ACT, N_STATE, OMEGA, STATE_NAMES,
-                         THETA, state_function)
+from fesmj.state import (MUSCLE_STATE_INDEX, MUSCLE_STATES, MUSCLE_SUFFIXES, N_ACT, N_STATE,
+                         OMEGA, STATE_NAMES, THETA, state_function)
 
 __all__ = ["hamstrings_moment_arm", "rhs", "rk4_step", "semi_implicit_euler_step",
            "muscle_rk4_step", "muscle_at_rest", "GENERATED"]
