@@ -35,7 +35,7 @@ from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 
 __all__ = ["parse_override_args", "split_overrides", "RunConfig", "ControllerSpec",
-           "ScenarioSpec", "SolverOptions", "SECTIONS", "read_config_json"]
+           "ScenarioSpec", "SolverOptions", "KnownPatient", "SECTIONS", "read_config_json"]
 
 #: The ``--set`` sections that are not plant fields.
 SECTIONS = ("stim", "scenario", "ctrl", "sensor", "model")
@@ -123,6 +123,17 @@ class SolverOptions:
 
 
 @dataclasses.dataclass(frozen=True)
+class KnownPatient:
+  """What a study tells a run's controller the patient is, in place of the truth: ``plant``
+  (PlantParams: its model of the knee, the nominal knee with any ``model.*`` settings) and
+  ``stimulation`` (StimulationParams: the recruitment and chemical rates it assumes). The run
+  itself drives :attr:`RunConfig.plant` with :attr:`RunConfig.stimulation`."""
+
+  plant: Any
+  stimulation: Any
+
+
+@dataclasses.dataclass(frozen=True)
 class RunConfig:
   """Everything a run is (module docstring). ``overrides`` keeps the dotted ``--set`` pairs as
   given, for the command line that reproduces the run."""
@@ -142,6 +153,10 @@ class RunConfig:
   #: PlantParams the controller's model uses: the plant's with the ``model.*`` settings (None:
   #: no such setting, the controller's model is the plant).
   model: Any = None
+  #: What a study tells the controller the patient is (:class:`KnownPatient`; None: the run's
+  #: plant, with the ``model.*`` settings, and stimulation). A sweep sets the nominal knee and
+  #: stimulation, so that a drawn parameter is the patient's and never the controller's.
+  known: Any = None
 
   def __post_init__(self):
     if self.sensor is None:
@@ -242,7 +257,10 @@ class RunConfig:
                 sensor=plain(self.sensor), seed=self.seed, profile=self.profile,
                 **({} if self.preset_file is None else dict(
                     preset_file=self.preset_file, preset_sha256=self.preset_sha256)),
-                **({} if self.model is None else dict(model=plain(self.model))))
+                **({} if self.model is None else dict(model=plain(self.model))),
+                **({} if self.known is None
+                   else dict(known=dict(plant=plain(self.known.plant),
+                                        stimulation=plain(self.known.stimulation)))))
 
   @classmethod
   def from_json(cls, data: Mapping[str, Any]) -> "RunConfig":
@@ -254,7 +272,9 @@ class RunConfig:
     from fesmj.records import from_plain
     from fesmj.sensors import SensorParams
     from fesmj.stimulator import StimulationParams
-    _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model"))
+    _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model", "known"))
+    if "known" in data:
+      _check_keys(data["known"], "run.known", ("plant", "stimulation"))
     ctrl, scen = data["controller"], data["scenario"]
     _check_keys(ctrl, "run.controller", ("name", "overrides"), ("source_file", "source_sha256"))
     if ("source_file" in ctrl) != ("source_sha256" in ctrl):
@@ -300,7 +320,12 @@ class RunConfig:
                  preset_file=data.get("preset_file"), preset_sha256=data.get("preset_sha256"),
                  model=(None if data.get("model") is None
                         else from_plain(PlantParams(), data["model"], complete=True,
-                                        where="config.json run.model")))
+                                        where="config.json run.model")),
+                 known=(None if data.get("known") is None else KnownPatient(
+                     from_plain(PlantParams(), data["known"]["plant"], complete=True,
+                                where="config.json run.known.plant"),
+                     from_plain(StimulationParams(), data["known"]["stimulation"],
+                                complete=True, where="config.json run.known.stimulation"))))
     except (KeyError, TypeError, AttributeError) as err:
       raise InputError("config.json run", type(err).__name__ + f" {err}",
                        "the 'run' entry fesmj run --out wrote") from None

@@ -249,10 +249,14 @@ def prepare_run(config: RunConfig) -> PreparedRun:
                and "period_s" not in dict(scen.controller_overrides))
   if on_pulses:  # one command per pulse: the controller's period is the device's
     ctrl_over = {**ctrl_over, "period_s": 1.0 / stim.frequency_hz}
-  # The controller's model of the knee: the plant's, or the plant's with model.* changed.
-  model = plant.params if config.model is None else config.model
-  ctrl = make_run_controller(controller, ctrl_over, scen, stim, model)
-  if config.model is not None and not uses_plant_model(ctrl):
+  # The controller's model of the knee and stimulation: what a study tells it (the nominal
+  # patient), else the plant's (with model.* changed) and the run's stimulation.
+  if config.known is not None:
+    model, known_stim = config.known.plant, config.known.stimulation
+  else:
+    model, known_stim = (plant.params if config.model is None else config.model), stim
+  ctrl = make_run_controller(controller, ctrl_over, scen, known_stim, model)
+  if config.known is None and config.model is not None and not uses_plant_model(ctrl):
     key, value = config.model_setting()
     with_model = ", ".join(n for n, c in controllers.CONTROLLERS.items()
                            if c.needs_model)

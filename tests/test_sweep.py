@@ -469,3 +469,32 @@ def test_a_sweep_and_a_run_never_share_a_folder(tmp_path, capsys):
   with pytest.raises(InputError, match="it holds notes.txt, which fesmj did not write"):
     run_sweep(SweepConfig(**{**SHORT, "n": 2}), sweep_dir, run=sweep_runs.quick_row)
   assert (sweep_dir / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("controller", ["implicit_smc", "hosm"])
+def test_a_sweeps_controller_is_told_the_nominal_patient_and_the_drawn_one_only_under_oracle(
+    controller):
+  # Each run's drawn plant and stimulation drive the knee; the controller's model (its twin's
+  # plant) and the stimulation it is built with are the nominal ones, unless --oracle.
+  import dataclasses
+
+  from fesmj.sweep import sample_parameters
+  from fesmj.tracking import prepare_run
+  overrides = (("model.joint.damping_nms", "0.31"),) if controller == "implicit_smc" else ()
+  cfg = SweepConfig(scenario="steps", n=3, uncertainty=0.2, seed=5, controller=controller,
+                    preset="physio", duration_s=1.0, overrides=overrides)
+  nominal = cfg.run_config()
+  nominal_model = nominal.model if nominal.model is not None else nominal.plant
+  for k in range(3):
+    values = sample_parameters(cfg, k, nominal_values(cfg))[0]
+    told = prepare_run(cfg.run_config(values))
+    oracle = prepare_run(dataclasses.replace(cfg, oracle=True).run_config(values))
+    assert told.plant.params == oracle.plant.params != nominal.plant  # the drawn patient
+    assert told.stim == oracle.stim != nominal.stimulation
+    assert told.controller.context.stim == nominal.stimulation
+    assert oracle.controller.context.stim == oracle.stim
+    if controller == "implicit_smc":  # a model-based law: its model is the nominal knee
+      assert told.controller.context.plant == nominal_model
+      assert told.controller.context.plant.joint.damping_nms == 0.31
+      assert oracle.controller.context.plant == oracle.plant.params.with_overrides(
+          {"joint.damping_nms": "0.31"})

@@ -45,6 +45,9 @@ def add_parser(sub) -> None:
   sw.add_argument("--duration-s", type=positive_float("--duration-s"), default=None,
                   help="simulated time per run in s (default: the scenario's)")
   add_overrides(sw, "override applied to every run before the draws, as for fesmj run")
+  sw.add_argument("--oracle", action="store_true",
+                  help="tell a model-based controller each run's drawn patient (default: the "
+                       "nominal one, as a clinician knows it)")
   sw.add_argument("--json", action="store_true", help="print the summary as one JSON object")
   sw.add_argument("--no-plots", action="store_true", help="skip sweep.png")
 
@@ -61,7 +64,7 @@ def run(args) -> int:
   cfg = SweepConfig(scenario=args.scenario, n=args.n, uncertainty=args.uncertainty,
                     seed=args.seed, controller=args.controller, backend=args.backend,
                     preset=args.preset, disturbance_nm=args.disturbance_nm,
-                    duration_s=args.duration_s,
+                    duration_s=args.duration_s, oracle=args.oracle,
                     overrides=tuple(parse_override_args(args.overrides).items()))
   progress = None if args.json else progress_bar()
   try:

@@ -234,7 +234,7 @@ def _twin_loop(x_init, ints, h, control, delivery, sensor, twin, rows, log):
     if not finite:
       write_row(rows[r], n * h, x, out, measured)
       return STATUS_DIVERGED, r, n
-    if not (lo <= nxt[4] <= hi):
+    if not (lo <= nxt[THETA] <= hi):
       write_row(rows[r], (n + 1) * h, nxt, out, measured)
       return STATUS_LEFT_RANGE, r, n
     for i in range(N_STATE):

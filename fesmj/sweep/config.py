@@ -32,7 +32,13 @@ PARAMETERS = ("quadriceps.max_force_n", "hamstrings.max_force_n",
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
   """What to sweep. ``n`` runs of ``scenario`` with ``controller`` on ``backend``, parameters
-  within +-``uncertainty``, seeded by ``seed``; ``overrides`` apply to every run first."""
+  within +-``uncertainty``, seeded by ``seed``; ``overrides`` apply to every run first.
+
+  The drawn values are the patient's. The controller is told the nominal patient (the preset
+  with ``overrides``, ``model.*`` ones included: :class:`fesmj.config.KnownPatient`), as a
+  clinician knows it before calibrating, so that a model-based controller meets the model error
+  a sweep is for; ``oracle`` True tells it the drawn patient instead, for comparison.
+  """
 
   scenario: str = "steps"
   n: int = 16
@@ -44,6 +50,7 @@ class SweepConfig:
   disturbance_nm: float = 0.0
   duration_s: float | None = None
   overrides: tuple[tuple[str, str], ...] = ()
+  oracle: bool = False
 
   def __post_init__(self):
     if not (isinstance(self.n, int) and self.n >= 1):
@@ -68,11 +75,21 @@ def _run_config(cfg: "SweepConfig", values: dict[str, float] | None = None):
   """The typed configuration of one run of the sweep (:class:`fesmj.config.RunConfig`): the
   sweep's overrides, then the drawn ``values`` (dotted keys of :data:`PARAMETERS`; written with
   ``repr``, which reads back to the same float)."""
-  from fesmj.config import RunConfig, SolverOptions
-  overrides = {**dict(cfg.overrides), **{k: repr(v) for k, v in (values or {}).items()}}
-  return RunConfig.parse(overrides, preset=cfg.preset, controller=cfg.controller,
-                         scenario=cfg.scenario, duration_s=cfg.duration_s,
-                         solver=SolverOptions(backend=cfg.backend, record_every=10))
+  from fesmj.config import KnownPatient, RunConfig, SolverOptions
+
+  def parse(values):
+    overrides = {**dict(cfg.overrides), **{k: repr(v) for k, v in (values or {}).items()}}
+    return RunConfig.parse(overrides, preset=cfg.preset, controller=cfg.controller,
+                           scenario=cfg.scenario, duration_s=cfg.duration_s,
+                           solver=SolverOptions(backend=cfg.backend, record_every=10))
+  config = parse(values)
+  if cfg.oracle:
+    return config
+  # The controller knows the nominal patient, never the drawn one (class docstring).
+  nominal = config if not values else parse(None)
+  known = KnownPatient(plant=nominal.plant if nominal.model is None else nominal.model,
+                       stimulation=nominal.stimulation)
+  return dataclasses.replace(config, known=known)
 
 
 def nominal_values(cfg: SweepConfig) -> dict[str, float]:

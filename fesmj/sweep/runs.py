@@ -145,6 +145,7 @@ def summarise(cfg: SweepConfig, rows: list[dict[str, Any]], *, workers: int,
   return {
       "scenario": cfg.scenario, "controller": cfg.controller, "backend": cfg.backend,
       "preset": cfg.preset, "n": cfg.n, "uncertainty": cfg.uncertainty, "seed": cfg.seed,
+      "oracle": cfg.oracle,
       "disturbance_nm": cfg.disturbance_nm, "parameters": list(PARAMETERS),
       "finished": len(rows), "ok": len(ok), "failed": len(rows) - len(ok),
       "interrupted": interrupted, "interrupted_by": interrupted_by,
