@@ -48,6 +48,22 @@ def test_json_round_trip_gives_an_equal_record_and_the_same_plant():
   assert np.array_equal(direct.model.actuator_dynprm, a.model.actuator_dynprm)
 
 
+def test_what_a_study_tells_the_controller_round_trips_and_a_bad_entry_is_named():
+  import dataclasses
+
+  from fesmj.config import KnownPatient
+  config = _config()
+  nominal = RunConfig.parse({}, preset="physio")
+  known = KnownPatient(plant=nominal.plant, stimulation=nominal.stimulation)
+  told = dataclasses.replace(config, known=known)
+  data = json.loads(json.dumps(told.to_json()))
+  again = RunConfig.from_json(data)
+  assert again == told and again.known.plant == nominal.plant != config.plant
+  data["known"] = {"plant": data["known"]["plant"]}
+  with pytest.raises(InputError, match="run.known"):
+    RunConfig.from_json(data)
+
+
 @pytest.mark.parametrize("broken, field", [
     (lambda d: d.pop("plant"), "config.json run"),
     (lambda d: d["plant"]["body"].update(mass_kg=-1.0), "ShankBody.mass_kg"),

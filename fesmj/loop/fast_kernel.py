@@ -73,9 +73,9 @@ def delivery_stage(inline: bool = False):
 
 
 pulse_onset = _compiled(_delivery.pulse_onset)
-control_instant = _compiled(_delivery.control_instant, pulse_onset=pulse_onset)
-deliver = delivery_stage()
-sense = _compiled(_delivery.sense)
+control_instant = _compiled(_delivery.control_instant, inline=True, pulse_onset=pulse_onset)
+deliver = delivery_stage(inline=True)
+sense = _compiled(_delivery.sense, inline=True)
 
 
 def _inline(function):
@@ -200,7 +200,8 @@ def _mujoco_loop(mj, ints, h, control, delivery, sensor, rows, log):
     if not ok:
       write_row(rows[at[1]], n * h, x, out, measured)
       return STATUS_DIVERGED, at[1], n
-    x[:] = nxt
+    for i in range(N_STATE):
+      x[i] = nxt[i]
   write_row(rows[at[1]], n_steps * h, x, out, measured)
   return STATUS_OK, at[1] + 1, n_steps
 
