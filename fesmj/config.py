@@ -34,23 +34,11 @@ from fesmj.version import check_written_by
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 
-__all__ = ["parse_override_args", "split_overrides", "RunConfig", "ControllerSpec",
+__all__ = ["split_overrides", "RunConfig", "ControllerSpec",
            "ScenarioSpec", "SolverOptions", "KnownPatient", "SECTIONS", "read_config_json"]
 
 #: The ``--set`` sections that are not plant fields.
 SECTIONS = ("stim", "scenario", "ctrl", "sensor", "model")
-
-
-def parse_override_args(items: list[str] | tuple[str, ...]) -> dict[str, str]:
-  """Parses ``KEY=VALUE`` strings (the command line's ``--set``) into a dict."""
-  result: dict[str, str] = {}
-  for item in items:
-    key, sep, value = item.partition("=")
-    key, value = key.strip(), value.strip()
-    if not sep or not key or not value:
-      raise InputError("--set", item, "KEY=VALUE, e.g. body.mass_kg=3.2 or stim.pulse_width_us=250")
-    result[key] = value
-  return result
 
 
 def split_overrides(overrides: Mapping[str, Any],

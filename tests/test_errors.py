@@ -8,7 +8,7 @@ import pytest
 import fesmj
 from fesmj.cli import main
 from fesmj.stimulator import MuscleInputs, StimulationCommand
-from fesmj.config import parse_override_args
+from fesmj.cli.options import parse_override_args
 from fesmj.stimulator import StimulationParams
 from fesmj.loop.simulate import open_loop
 

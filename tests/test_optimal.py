@@ -242,3 +242,36 @@ def test_the_segments_are_what_the_delivery_stage_delivers_step_by_step(profile,
       else:
         assert (u, a) == (stim.contraction_rate_per_s, alpha(currents(command)[muscle])), (
             n, muscle, command)
+
+
+def test_cli_optimal_takes_a_csv_reference_tracks_its_samples_and_records_the_file(tmp_path,
+                                                                                  capsys):
+  # The gait's first 1.5 s sampled every millisecond into a CSV: fesmj optimal --reference finds
+  # that reference's limit (the replay's reference column passes through every sample, the
+  # optimum follows it), and its config.json names the file and its digest.
+  import hashlib
+
+  from fesmj.cli.main import main
+  from fesmj.render import RunSeries
+  from fesmj.scenarios.closed_loop import get_scenario
+  scen = get_scenario("gait")
+  t = np.arange(0.0, 1.5 + 1e-9, 1e-3)
+  angles = [math.degrees(scen.reference(float(x))[0]) for x in t]
+  csv = tmp_path / "gait.csv"
+  csv.write_text("time_s,angle_deg\n" + "".join(f"{float(x)!r},{a!r}\n"
+                                                for x, a in zip(t, angles)))
+  out = tmp_path / "run"
+  assert main(["optimal", "--reference", str(csv), "--set", "opt.period_s=0.05", "--set",
+               "opt.step_s=0.01", "--json", "--out", str(out)]) == 0
+  metrics = json.loads(capsys.readouterr().out)
+  assert metrics["scenario"] == "reference" and metrics["optimal"]["converged"]
+  # The gait's entry moves 15 deg in 1.5 s; its limit is a fraction of a degree.
+  assert metrics["rms_error_deg"] < 1.0 and metrics["max_current_ma"]["quadriceps"] > 5.0
+  series = RunSeries.from_run_dir(out)
+  at_samples = np.interp(t, series.time_s, series.angle_ref_deg)
+  assert np.max(np.abs(at_samples - angles)[::100]) < 1e-9
+  config = json.loads((out / "config.json").read_text())["run"]["scenario"]
+  assert config["reference_csv"] == str(csv.resolve())
+  assert config["reference_sha256"] == hashlib.sha256(csv.read_bytes()).hexdigest()
+  assert main(["optimal", "gait", "--reference", str(csv)]) == 2
+  assert "either a scenario name or --reference" in capsys.readouterr().err

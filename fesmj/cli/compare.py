@@ -41,7 +41,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
   from fesmj.compare import compare, write_outputs
-  from fesmj.config import parse_override_args
+  from fesmj.cli.options import parse_override_args
 
   overrides = loop_overrides(args, parse_override_args(args.overrides))
   # Checked and locked before simulating, until the folder is written.

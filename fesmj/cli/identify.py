@@ -49,7 +49,7 @@ def add_parser(sub) -> None:
 
 
 def _bounds(items: list[str]) -> dict[str, tuple[float, float]]:
-  from fesmj.config import parse_override_args
+  from fesmj.cli.options import parse_override_args
   from fesmj.records import parse_decimal
   out = {}
   for key, text in parse_override_args(items).items():
@@ -63,7 +63,7 @@ def _bounds(items: list[str]) -> dict[str, tuple[float, float]]:
 
 
 def run(args) -> int:
-  from fesmj.config import parse_override_args
+  from fesmj.cli.options import parse_override_args
   from fesmj.identify.report import check_settings, identify
   keys = [k.strip() for k in args.fit.split(",") if k.strip()]
   overrides = parse_override_args(args.overrides)

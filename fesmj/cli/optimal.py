@@ -28,7 +28,11 @@ def add_parser(sub) -> None:
                   "by direct multiple shooting on the twin's equations (smoothed), and replays "
                   "it open loop on MuJoCo and the twin (CasADi with IPOPT).")
   opt.add_argument("scenario", nargs="?", default=None,
-                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO})")
+                   help=f"one of {', '.join(SCENARIOS)} (default {DEFAULT_SCENARIO}); omit with "
+                        "--reference")
+  opt.add_argument("--reference", default=None, metavar="FILE",
+                   help="the limit of tracking the reference in FILE, a CSV with columns "
+                        "time_s,angle_deg (knee flexion, deg), as fesmj run --reference")
   opt.add_argument("--backend", default="mujoco",
                    help="the replay reported and written: mujoco (default) or analytic")
   opt.add_argument("--preset", default=None,
@@ -50,7 +54,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-  from fesmj.config import RunConfig, SolverOptions, parse_override_args
+  from fesmj.config import RunConfig, SolverOptions
+  from fesmj.cli.options import parse_override_args
   try:
     from fesmj.physical_limit import optimal_run, split_options
   except ImportError as err:
@@ -65,9 +70,11 @@ def run(args) -> int:
   overrides, options, smoothing = split_options(overrides)
   from fesmj.outputs.interrupt import ended_cleanly
   # SIGINT and SIGTERM: one line, and the folder as it was or holding the complete new run.
-  with ended_cleanly(args.out) as ending, claimed(args.out, inputs=[("--preset", args.preset)]):
+  inputs = [("--preset", args.preset), ("--reference", args.reference)]
+  with ended_cleanly(args.out) as ending, claimed(args.out, inputs=inputs):
     config = RunConfig.parse(overrides, preset=args.preset, controller="hosm",
-                             scenario=args.scenario, duration_s=args.duration_s,
+                             scenario=args.scenario, reference_csv=args.reference,
+                             duration_s=args.duration_s,
                              solver=SolverOptions(backend=args.backend,
                                                   timestep_s=args.timestep_s,
                                                   integrator=args.integrator),
@@ -84,11 +91,11 @@ def run(args) -> int:
 
 def _refuse_what_optimal_ignores(scenario: str | None, overrides: dict) -> None:
   """Refuses the settings fesmj optimal would accept and not use, and a scenario it has not,
-  each in words of its own options (no --reference, no controller, no sensor)."""
+  each in words of its own options (no controller, no sensor)."""
   from fesmj.scenarios.closed_loop import SCENARIOS
   if scenario is not None and scenario not in SCENARIOS:
-    raise InputError("scenario", scenario, f"one of {', '.join(SCENARIOS)} (fesmj optimal "
-                     "takes a named scenario)")
+    raise InputError("scenario", scenario, f"one of {', '.join(SCENARIOS)} (or --reference "
+                     "FILE.csv)")
   for key, value in overrides.items():
     if key.startswith("ctrl."):
       raise InputError(key, value, "no ctrl.* setting with fesmj optimal: it runs no controller "

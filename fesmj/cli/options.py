@@ -13,7 +13,7 @@ import sys
 
 __all__ = ["Parser", "command_of", "positive_float", "int_arg", "float_arg", "claimed",
            "report_result", "restore_interrupt_handler", "detach_stdout", "add_overrides",
-           "add_length_options", "add_loop_options", "loop_overrides"]
+           "add_length_options", "add_loop_options", "loop_overrides", "parse_override_args"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -21,6 +21,19 @@ class Parser(argparse.ArgumentParser):
 
   def error(self, message: str):  # noqa: D401 - argparse API
     self.exit(2, f"fesmj: error: {message} (see: {self.prog} --help)\n")
+
+
+def parse_override_args(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+  """Parses ``KEY=VALUE`` strings (the command line's ``--set``) into a dict."""
+  from fesmj.errors import InputError
+  result: dict[str, str] = {}
+  for item in items:
+    key, sep, value = item.partition("=")
+    key, value = key.strip(), value.strip()
+    if not sep or not key or not value:
+      raise InputError("--set", item, "KEY=VALUE, e.g. body.mass_kg=3.2 or stim.pulse_width_us=250")
+    result[key] = value
+  return result
 
 
 def command_of(args) -> list[str]:

@@ -45,7 +45,8 @@ def add_parser(sub) -> None:
 def run(args) -> int:
   from pathlib import Path
 
-  from fesmj.config import RunConfig, SolverOptions, parse_override_args
+  from fesmj.config import RunConfig, SolverOptions
+  from fesmj.cli.options import parse_override_args
   from fesmj.errors import InputError
   from fesmj.identify.replay import BACKENDS
   from fesmj.identify.protocols import check_settings, make_recording

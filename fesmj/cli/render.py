@@ -167,7 +167,8 @@ def _render_into(args, run_dir, out, options) -> int:
 
   is_scenario = run_dir is None
   if is_scenario:  # every input of the run checked, and its length bounded, before running it
-    from fesmj.config import RunConfig, SolverOptions, parse_override_args
+    from fesmj.config import RunConfig, SolverOptions
+    from fesmj.cli.options import parse_override_args
     from fesmj.tracking import prepare_run
     config = RunConfig.parse(parse_override_args(args.overrides), preset=args.preset,
                              controller=args.controller, scenario=args.source,

@@ -59,7 +59,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-  from fesmj.config import parse_override_args
+  from fesmj.cli.options import parse_override_args
 
   overrides = loop_overrides(args, parse_override_args(args.overrides))
   if args.video and args.out is None:

@@ -55,7 +55,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
   import signal
 
-  from fesmj.config import parse_override_args
+  from fesmj.cli.options import parse_override_args
   from fesmj.sweep import SweepConfig, SweepInterrupted, progress_bar, run_sweep
   from fesmj.scenarios.closed_loop import SCENARIOS
 

@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-  from fesmj.config import RunConfig, parse_override_args
+  from fesmj.config import RunConfig
+  from fesmj.cli.options import parse_override_args
   from fesmj.errors import InputError
   from fesmj.validation.protocols import PROTOCOLS
   names = list(PROTOCOLS) if args.only is None else args.only
