@@ -199,8 +199,22 @@ def metric_differences(got: dict[str, float], stored: dict[str, float]) -> list[
 #: The OpenBLAS kernel the digests are recorded under, and that ``.ci/run`` asks for with
 #: ``OPENBLAS_CORETYPE`` when it requires them to hold [choice]: Haswell (AVX2), which every
 #: x86-64 CPU of the last decade runs, so that the check is portable across CI machines. The
-#: gait's and compare's last bits move with the kernel (issue 28), the steps' do not.
+#: compare's last bits move with the kernel, the runs' do not (below).
 RECORDED_BLAS_CORE = "Haswell"
+#: The cases whose digests hold only under :data:`RECORDED_BLAS_CORE`: ``fesmj compare``'s
+#: adaptive reference (scipy's ``solve_ivp``, whose Runge-Kutta steps and error norms are BLAS
+#: dot products) moves in the last bits with OpenBLAS's kernel. Every other case has no BLAS in
+#: its result path (the gait's fit and evaluation are plain Python,
+#: :func:`fesmj.scenarios.references.householder_least_squares`): its digests hold under every
+#: kernel, on the recorded versions, which ``.ci/run`` checks under several kernels.
+KERNEL_DEPENDENT = ("compare-alternating", "compare-quad_burst", "compare-ramp")
+
+
+def conditions(case: str, versions: dict[str, str]) -> dict[str, str]:
+  """What ``case``'s digest depends on, of ``versions`` (:func:`current_versions` or a stored
+  entry): every version, and the kernel only for a case of :data:`KERNEL_DEPENDENT`."""
+  return {k: v for k, v in versions.items()
+          if k != "openblas_core" or case in KERNEL_DEPENDENT}
 
 
 def blas_core() -> str:

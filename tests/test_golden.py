@@ -6,9 +6,10 @@ test reruns each case (``fesmj run`` on both backends and every controller, ``fe
 every scenario, ``fesmj sweep`` with a seed, a ``fesmj render`` still) and compares the CSV,
 metrics and image digests.
 
-The digests hold only on the versions they were recorded or verified with, under the OpenBLAS
-kernel they were recorded under (``golden.RECORDED_BLAS_CORE``); on others the digest check
-skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned versions
+The digests hold only on the versions they were recorded or verified with; those of ``fesmj
+compare`` (``golden.KERNEL_DEPENDENT``: its adaptive reference takes BLAS dot products) only under
+the OpenBLAS kernel they were recorded under (``golden.RECORDED_BLAS_CORE``), every other case's
+under any kernel. On other conditions the digest check skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned versions
 of ``.ci/constraints.txt``, with ``OPENBLAS_CORETYPE`` asking for that kernel), which makes a
 version or kernel mismatch or a missing OpenGL a failure. The same run is then held to the
 version-tolerant golden (``golden_metrics.json``: every number of the case's metrics within
@@ -69,11 +70,21 @@ def test_outputs_match_recorded_digests(case):
   digests, numbers = golden.case_results(case)
   # The version-tolerant golden first: it holds on any versions.
   assert golden.metric_differences(numbers, STORED_NUMBERS[case]) == []
-  versions = golden.verified_versions(STORED)
-  if golden.current_versions() not in versions:
-    _skip_or_fail(f"digests hold for {versions} (OpenBLAS's kernel: OPENBLAS_CORETYPE="
-                  f"{golden.RECORDED_BLAS_CORE}), this is {golden.current_versions()}")
+  versions = [golden.conditions(case, v) for v in golden.verified_versions(STORED)]
+  here = golden.conditions(case, golden.current_versions())
+  if here not in versions:
+    _skip_or_fail(f"{case}'s digests hold for {versions}"
+                  + (f" (OpenBLAS's kernel: OPENBLAS_CORETYPE={golden.RECORDED_BLAS_CORE})"
+                     if case in golden.KERNEL_DEPENDENT else "") + f", this is {here}")
   assert digests == STORED[case]
+
+
+def test_only_the_adaptive_references_digests_depend_on_the_blas_kernel():
+  assert set(golden.KERNEL_DEPENDENT) <= set(golden.CASES)
+  assert all(c.startswith("compare-") for c in golden.KERNEL_DEPENDENT)
+  versions = {"mujoco": "m", "numpy": "n", "scipy": "s", "openblas_core": "Zen"}
+  assert "openblas_core" not in golden.conditions("run-gait-mujoco", versions)
+  assert golden.conditions("compare-ramp", versions)["openblas_core"] == "Zen"
 
 
 def test_the_digests_name_the_blas_kernel_they_hold_under_and_it_is_read():

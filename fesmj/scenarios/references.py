@@ -111,23 +111,65 @@ class GaitFit:
   rms_residual_deg: float
   cutoff_hz: float
 
+  # Evaluated in plain Python (math.cos, math.sin, math.fsum: correctly rounded sums), not with
+  # numpy's dot (BLAS) or vector cos (a SIMD kernel chosen by the CPU): the same bits on every
+  # computer (tests/test_scenarios_reproduce.py).
   def angle_deg(self, time_s: float) -> float:
     w = 2.0 * math.pi / self.period_s
-    k = np.arange(len(self.cos_deg))
-    return float(np.dot(self.cos_deg, np.cos(k * w * time_s))
-                 + np.dot(self.sin_deg, np.sin(k * w * time_s)))
+    return math.fsum([c * math.cos(k * w * time_s) for k, c in enumerate(self.cos_deg.tolist())]
+                     + [s * math.sin(k * w * time_s) for k, s in enumerate(self.sin_deg.tolist())])
 
   def rate_deg_s(self, time_s: float) -> float:
     w = 2.0 * math.pi / self.period_s
-    k = np.arange(len(self.cos_deg))
-    return float(np.dot(k * w * self.sin_deg, np.cos(k * w * time_s))
-                 - np.dot(k * w * self.cos_deg, np.sin(k * w * time_s)))
+    return math.fsum([k * w * s * math.cos(k * w * time_s)
+                      for k, s in enumerate(self.sin_deg.tolist())]
+                     + [-(k * w * c) * math.sin(k * w * time_s)
+                        for k, c in enumerate(self.cos_deg.tolist())])
 
 
 def _fourier_basis(t: np.ndarray, period_s: float, harmonics: int) -> np.ndarray:
   w = 2.0 * math.pi / period_s
   k = np.arange(harmonics + 1)
   return np.hstack([np.cos(np.outer(t, k * w)), np.sin(np.outer(t, k[1:] * w))])
+
+
+def _exact_basis(t: Sequence[float], period_s: float, harmonics: int) -> list[list[float]]:
+  """The Fourier basis (rows: frames; columns cos 0..K, sin 1..K) in plain Python (math.cos,
+  math.sin): the same bits on every CPU."""
+  w = 2.0 * math.pi / period_s
+  return [[math.cos(k * w * x) for k in range(harmonics + 1)]
+          + [math.sin(k * w * x) for k in range(1, harmonics + 1)] for x in t]
+
+
+def householder_least_squares(rows: list[list[float]], y: Sequence[float]) -> list[float]:
+  """argmin_c |A c - y| for A given by ``rows`` (m x n, m >= n, full column rank), by
+  Householder QR (Golub & Van Loan, *Matrix Computations*, 4th ed., algorithm 5.3.2) in plain
+  Python with correctly rounded sums (math.fsum): no BLAS or LAPACK, so the same bits whatever
+  kernel or CPU (numpy's lstsq calls LAPACK, whose results move in the last bit with
+  OpenBLAS's kernel)."""
+  m, n = len(rows), len(rows[0])
+  cols = [[float(rows[i][j]) for i in range(m)] for j in range(n)]
+  b = [float(v) for v in y]
+  for j in range(n):
+    x = cols[j][j:]
+    norm = math.sqrt(math.fsum(v * v for v in x))
+    alpha = -norm if x[0] >= 0.0 else norm
+    v = [x[0] - alpha] + x[1:]
+    vv = math.fsum(e * e for e in v)
+    if vv == 0.0:
+      continue
+    for k in range(j, n):
+      c = cols[k]
+      f = 2.0 * math.fsum(vi * c[j + i] for i, vi in enumerate(v)) / vv
+      for i, vi in enumerate(v):
+        c[j + i] -= f * vi
+    f = 2.0 * math.fsum(vi * b[j + i] for i, vi in enumerate(v)) / vv
+    for i, vi in enumerate(v):
+      b[j + i] -= f * vi
+  coef = [0.0] * n
+  for j in reversed(range(n)):
+    coef[j] = (b[j] - math.fsum(cols[k][j] * coef[k] for k in range(j + 1, n))) / cols[j][j]
+  return coef
 
 
 @functools.lru_cache(maxsize=8)
@@ -139,9 +181,14 @@ def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
   ch. 2). A truncated Fourier series is an exactly periodic, smooth low-pass with analytic
   derivatives, so strides repeat without a seam. The period is the least-squares best over all
   106 frames (about 1.5 strides), searched around the 70 frames of one stride.
+
+  The search ranks candidate periods by numpy's least squares; of those within a relative
+  1e-12 of the best (round-off, which moves with the BLAS kernel), the shortest is taken, and
+  the coefficients at that period are solved without BLAS (:func:`householder_least_squares`):
+  the fit, and so every gait reference, is the same to the last bit on every computer.
   """
   t, flexion = winter_knee_flexion()
-  frame_s = float(np.mean(np.diff(t)))
+  frame_s = math.fsum(np.diff(t).tolist()) / (len(t) - 1)  # plain Python: the same bits anywhere
 
   def fit(period_s):
     harmonics = max(1, int(math.floor(cutoff_hz * period_s - 1e-9)))
@@ -151,8 +198,16 @@ def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
     return float(np.sqrt(np.mean(resid ** 2))), coef, harmonics
 
   candidates = np.linspace(66 * frame_s, 74 * frame_s, 801)
-  best = min(candidates, key=lambda p: fit(p)[0])
-  rms, coef, harmonics = fit(best)
+  scores = [fit(p)[0] for p in candidates]
+  best = float(candidates[next(i for i, s in enumerate(scores)
+                               if s <= min(scores) * (1.0 + 1e-12))])
+  harmonics = max(1, int(math.floor(cutoff_hz * best - 1e-9)))
+  coef = np.array(householder_least_squares(_exact_basis(t.tolist(), best, harmonics),
+                                            flexion.tolist()))
+  fitted = [math.fsum(a * c for a, c in zip(row, coef.tolist()))
+            for row in _exact_basis(t.tolist(), best, harmonics)]
+  rms = math.sqrt(math.fsum((f - g) ** 2 for f, g in zip(flexion.tolist(), fitted))
+                  / len(fitted))
   cos = coef[:harmonics + 1]
   sin = np.concatenate([[0.0], coef[harmonics + 1:]])
   cos.setflags(write=False)
