@@ -18,7 +18,13 @@ Where a solve's currents, rolled through the smoothed model from that state, pre
 objective over the horizon than the warm start (the last plan shifted by a pulse) does, the warm
 start is kept: a solve stopped at its iteration limit can be worse than where it began
 (multiple shooting's iterates are not feasible trajectories), and on the gait one such solve
-cost a stride 1.9 deg RMS. Each kept warm start is counted (``fallback_solves``).
+cost a stride 1.9 deg RMS. Each kept warm start is counted (``fallback_solves``). The solve
+must be worse by more than :data:`FALLBACK_MARGIN` (relative) for the warm start to be kept, so
+that the decision does not hinge on the objectives' last bits (round-off that another computer's
+BLAS or CPU changes). The other discrete decisions on computed values: the currents' rounding
+onto the device's grid (:func:`fesmj.stimulator.devices.deliverable`, half-way values up) and
+the recruitment threshold of the shifted warm start; IPOPT's own iterations stop at
+``max_iterations``, so a solve is not converged and its iterate carries its round-off.
 
 Real time: the wall time of each pulse's whole computation (the observer, the solve, the
 fallback's check) is kept as its solve time and compared with the control period; one longer
@@ -100,6 +106,11 @@ RECRUITMENT_SMOOTHING = 0.05
 GUESS_FRACTION = 0.3
 #: Shortest control period the NMPC accepts (s) [choice]: one IPOPT solve takes milliseconds.
 MIN_PERIOD_S = 1e-3
+#: How much worse (relative) a solve's predicted objective must be than the warm start's for
+#: the warm start to be kept (module docstring) [choice]: 1e-9, far above the objectives'
+#: round-off (about 1e-15 relative) and far below the differences that matter (the 1.9 deg
+#: stride a bad solve cost came from an objective several times the warm start's).
+FALLBACK_MARGIN = 1e-9
 
 
 @documented
@@ -259,8 +270,10 @@ class NMPC(Controller):
     self.unconverged += not solution.success
     plan = solution.currents_ma.copy()
     # Keep the warm start where the solve predicts worse, or nothing finite (module docstring);
-    # its duals then stay those of the plan kept.
-    if not self.problem.objective(x, plan, ref) <= self.problem.objective(x, guess, ref):
+    # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
+    # two objectives within round-off of each other keep the solve, whatever their last bits.
+    solved, kept = self.problem.objective(x, plan, ref), self.problem.objective(x, guess, ref)
+    if not solved <= kept + FALLBACK_MARGIN * abs(kept):
       plan = guess
       self.fallbacks += 1
     else:

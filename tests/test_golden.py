@@ -7,10 +7,11 @@ every scenario, ``fesmj sweep`` with a seed, a ``fesmj render`` still) and compa
 metrics and image digests.
 
 The digests hold only on the versions they were recorded or verified with; those of ``fesmj
-compare`` (``golden.KERNEL_DEPENDENT``: its adaptive reference takes BLAS dot products) only under
-the OpenBLAS kernel they were recorded under (``golden.RECORDED_BLAS_CORE``), every other case's
-under any kernel. On other conditions the digest check skips, unless ``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its run on the pinned versions
-of ``.ci/constraints.txt``, with ``OPENBLAS_CORETYPE`` asking for that kernel), which makes a
+compare`` (``golden.KERNEL_DEPENDENT``: its adaptive reference takes BLAS dot products) only
+under the OpenBLAS kernel they were recorded under (``golden.RECORDED_BLAS_CORE``), every other
+case's under any kernel. On other conditions the digest check skips, unless
+``FESMJ_REQUIRE_GOLDEN=1`` (``.ci/run`` sets it for its runs on the pinned versions of
+``.ci/constraints.txt``, with ``OPENBLAS_CORETYPE`` asking for a kernel), which makes a
 version or kernel mismatch or a missing OpenGL a failure. The same run is then held to the
 version-tolerant golden (``golden_metrics.json``: every number of the case's metrics within
 ``METRICS_RTOL``), which never skips.
