@@ -101,10 +101,11 @@ def test_no_module_imports_another_modules_private_names():
 #: own layer or those below. docs/architecture.md lists the same (checked below).
 LAYERS = (
     ("foundations", ("fesmj.errors", "fesmj.version", "fesmj.records", "fesmj.state",
-                     "fesmj.layouts", "fesmj.jit", "fesmj.gl", "fesmj.presets", "fesmj.profiles",
-                     "fesmj.timing", "fesmj.user_code"),
+                     "fesmj.layouts", "fesmj.exact", "fesmj.jit", "fesmj.gl", "fesmj.presets",
+                     "fesmj.profiles", "fesmj.timing", "fesmj.user_code"),
      "errors, the version, parameter records, the state's declaration, array layouts, "
-     "compilation, GL, presets, profiles, timing, a user's code by name"),
+     "arithmetic without BLAS, compilation, GL, presets, profiles, timing, a user's code by "
+     "name"),
     ("parts", ("fesmj.plant", "fesmj.stimulator", "fesmj.sensors", "fesmj.scenarios"),
      "the knee and its muscles, the stimulator, the sensors, what a run is asked to do"),
     ("twin", ("fesmj.twin",), "the analytic twin's kernel"),

@@ -183,7 +183,7 @@ def test_optimal_refuses_what_it_would_ignore_or_misread(capsys, earlier_run, ex
 def test_optimal_names_no_option_it_does_not_have(capsys, scenario):
   line = _one_error_line(capsys, ["optimal", scenario])
   assert f"scenario='{scenario}'" in line and "steps, onoff, gait" in line
-  assert "--reference" not in line
+  assert "or --reference FILE.csv" in line  # the option it has for any other reference
 
 
 def test_nmpc_iterations_are_whole_too():

@@ -10,7 +10,7 @@ flexion as in MODEL.md section 1 (0 = extension, 90 deg = rest). Three kinds:
 - :class:`TabulatedReference`: any trajectory given as samples (a CSV file with columns
   ``time_s,angle_deg``), interpolated by a cubic spline that must stay in the joint range.
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, numpy, scipy.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.exact`, :mod:`fesmj.records`, numpy, scipy.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from typing import Protocol, Sequence
 import numpy as np
 
 from fesmj.errors import InputError
+from fesmj.exact import fourier_basis, fsum_dot, householder_least_squares
 from fesmj.records import parse_decimal
 
 __all__ = ["Reference", "StepReference", "GaitReference", "TabulatedReference",
@@ -133,45 +134,6 @@ def _fourier_basis(t: np.ndarray, period_s: float, harmonics: int) -> np.ndarray
   return np.hstack([np.cos(np.outer(t, k * w)), np.sin(np.outer(t, k[1:] * w))])
 
 
-def _exact_basis(t: Sequence[float], period_s: float, harmonics: int) -> list[list[float]]:
-  """The Fourier basis (rows: frames; columns cos 0..K, sin 1..K) in plain Python (math.cos,
-  math.sin): the same bits on every CPU."""
-  w = 2.0 * math.pi / period_s
-  return [[math.cos(k * w * x) for k in range(harmonics + 1)]
-          + [math.sin(k * w * x) for k in range(1, harmonics + 1)] for x in t]
-
-
-def householder_least_squares(rows: list[list[float]], y: Sequence[float]) -> list[float]:
-  """argmin_c |A c - y| for A given by ``rows`` (m x n, m >= n, full column rank), by
-  Householder QR (Golub & Van Loan, *Matrix Computations*, 4th ed., algorithm 5.3.2) in plain
-  Python with correctly rounded sums (math.fsum): no BLAS or LAPACK, so the same bits whatever
-  kernel or CPU (numpy's lstsq calls LAPACK, whose results move in the last bit with
-  OpenBLAS's kernel)."""
-  m, n = len(rows), len(rows[0])
-  cols = [[float(rows[i][j]) for i in range(m)] for j in range(n)]
-  b = [float(v) for v in y]
-  for j in range(n):
-    x = cols[j][j:]
-    norm = math.sqrt(math.fsum(v * v for v in x))
-    alpha = -norm if x[0] >= 0.0 else norm
-    v = [x[0] - alpha] + x[1:]
-    vv = math.fsum(e * e for e in v)
-    if vv == 0.0:
-      continue
-    for k in range(j, n):
-      c = cols[k]
-      f = 2.0 * math.fsum(vi * c[j + i] for i, vi in enumerate(v)) / vv
-      for i, vi in enumerate(v):
-        c[j + i] -= f * vi
-    f = 2.0 * math.fsum(vi * b[j + i] for i, vi in enumerate(v)) / vv
-    for i, vi in enumerate(v):
-      b[j + i] -= f * vi
-  coef = [0.0] * n
-  for j in reversed(range(n)):
-    coef[j] = (b[j] - math.fsum(cols[k][j] * coef[k] for k in range(j + 1, n))) / cols[j][j]
-  return coef
-
-
 @functools.lru_cache(maxsize=8)
 def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
   """Fits Winter's knee flexion with a periodic Fourier series, all frames, period fitted.
@@ -184,7 +146,7 @@ def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
 
   The search ranks candidate periods by numpy's least squares; of those within a relative
   1e-12 of the best (round-off, which moves with the BLAS kernel), the shortest is taken, and
-  the coefficients at that period are solved without BLAS (:func:`householder_least_squares`):
+  the coefficients at that period are solved without BLAS (:func:`fesmj.exact.householder_least_squares`):
   the fit, and so every gait reference, is the same to the last bit on every computer.
   """
   t, flexion = winter_knee_flexion()
@@ -202,10 +164,9 @@ def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
   best = float(candidates[next(i for i, s in enumerate(scores)
                                if s <= min(scores) * (1.0 + 1e-12))])
   harmonics = max(1, int(math.floor(cutoff_hz * best - 1e-9)))
-  coef = np.array(householder_least_squares(_exact_basis(t.tolist(), best, harmonics),
+  coef = np.array(householder_least_squares(fourier_basis(t.tolist(), best, harmonics),
                                             flexion.tolist()))
-  fitted = [math.fsum(a * c for a, c in zip(row, coef.tolist()))
-            for row in _exact_basis(t.tolist(), best, harmonics)]
+  fitted = [fsum_dot(row, coef.tolist()) for row in fourier_basis(t.tolist(), best, harmonics)]
   rms = math.sqrt(math.fsum((f - g) ** 2 for f, g in zip(flexion.tolist(), fitted))
                   / len(fitted))
   cos = coef[:harmonics + 1]
