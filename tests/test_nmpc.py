@@ -179,3 +179,25 @@ def test_the_compiled_single_shooting_pass_is_the_segment_by_segment_one():
   plain = (np.dot(problem.node_weight, err * err)
            + 3e-6 * np.sum(currents[problem.decided] ** 2))
   assert problem.objective(x0, currents, ref) == pytest.approx(plain, rel=1e-12)
+
+
+@pytest.mark.parametrize("worse_by, kept", [(1e-13, False), (1e-6, True)])
+def test_the_warm_start_is_kept_only_when_a_solve_is_worse_beyond_round_off(worse_by, kept):
+  # Two objectives within round-off of each other (1e-13 relative, the last bits another BLAS
+  # or CPU changes) keep the solve; a solve worse by 1e-6 relative, beyond FALLBACK_MARGIN,
+  # gives the warm start back.
+  from controllers.nmpc import FALLBACK_MARGIN
+  assert 1e-13 < FALLBACK_MARGIN < 1e-6
+  ctrl = _nmpc(110.0)
+  ctrl(0.0, math.pi / 2, 0.0, math.radians(110.0), 0.0)
+  calls = []
+
+  def solve_slightly_worse(x, currents, ref):
+    # The solve's objective (asked first), then the warm start's: 2.5 deg^2 and that much less.
+    calls.append(currents)
+    return 2.5 * (1.0 + worse_by) if len(calls) % 2 == 1 else 2.5
+
+  ctrl.problem.objective = solve_slightly_worse
+  ctrl(0.02, math.pi / 2, 0.0, math.radians(110.0), 0.0)
+  assert len(calls) == 2
+  assert ctrl.metrics()["fallback_solves"] == int(kept)
