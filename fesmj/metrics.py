@@ -43,7 +43,9 @@ def tracking_metrics(time_s: np.ndarray, angle_deg: np.ndarray, ref_deg: np.ndar
   """
   e = angle_deg - ref_deg
   window = time_s >= evaluation_start_s
-  ew = e[window] if window.any() else e
+  if not window.any():  # a run that ends before its evaluation start: the whole run, said so
+    evaluation_start_s, window = 0.0, np.ones_like(window)
+  ew = e[window]
   bounds = [0.0] + list(step_times_s) + [float(time_s[-1])]
   settle: list[float | None] = []
   hold_rms: list[float] = []

@@ -167,9 +167,13 @@ def loop_problem(config: RunConfig, options: OptimalOptions, smoothing: Smoothin
       contraction_rate_per_s=stim.contraction_rate_per_s,
       relaxation_rate_per_s=stim.relaxation_rate_per_s, frequency_hz=stim.frequency_hz)
   period = np.diff(np.append(instants, n_steps)) * h
+  # The nodes the objective weighs are those the replay's metrics take (fesmj.metrics): from
+  # the scenario's evaluation start, or the whole run when it ends before that start.
+  evaluation_start_s = (scen.evaluation_start_s if scen.duration_s >= scen.evaluation_start_s
+                        else 0.0)
   problem = ShootingProblem(
       segments, len(instants), timestep_s=h, plant=pack_plant(plant.params), drive=drive,
-      smoothing=smoothing, ceiling_ma=ceiling, evaluation_start_s=scen.evaluation_start_s,
+      smoothing=smoothing, ceiling_ma=ceiling, evaluation_start_s=evaluation_start_s,
       step_s=options.step_s, charge_weight=options.charge_weight,
       effort_weight=options.effort_weight, angle_range_rad=plant.params.range_rad,
       max_iterations=int(options.max_iterations), period_s=period, step_field="opt.step_s",

@@ -275,3 +275,10 @@ def test_cli_optimal_takes_a_csv_reference_tracks_its_samples_and_records_the_fi
   assert config["reference_sha256"] == hashlib.sha256(csv.read_bytes()).hexdigest()
   assert main(["optimal", "gait", "--reference", str(csv)]) == 2
   assert "either a scenario name or --reference" in capsys.readouterr().err
+  # The named gait cut to the same 1.5 s ends before its evaluation start (after the entry):
+  # its metrics take the whole run, and so does its objective, which then finds the same limit
+  # as the CSV's (the spline through the samples is the reference to about 1e-9 deg).
+  assert main(["optimal", "gait", "--duration-s", "1.5", "--set", "opt.period_s=0.05", "--set",
+               "opt.step_s=0.01", "--json"]) == 0
+  named = json.loads(capsys.readouterr().out)
+  assert named["rms_error_deg"] == pytest.approx(metrics["rms_error_deg"], rel=1e-7)  # 2.5e-10

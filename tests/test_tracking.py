@@ -137,6 +137,15 @@ def test_metrics_closed_forms():
   m = tracking_metrics(t, ref - 5.0 * (t >= 1.0), ref, current, np.full(len(t), 300.0),
                        step_times_s=[1.0], frequency_hz=30.0)
   assert m["settle_time_s"] == [None]
+  # A run that ends before its evaluation start is measured over the whole run, and says so.
+  m = tracking_metrics(t, ref + err, ref, current, np.full(len(t), 300.0), step_times_s=[1.0],
+                       frequency_hz=30.0, evaluation_start_s=5.0)
+  assert m["evaluation_start_s"] == 0.0
+  assert m["rms_error_deg"] == pytest.approx(math.sqrt(np.mean(err ** 2)))
+  m = tracking_metrics(t, ref + err, ref, current, np.full(len(t), 300.0), step_times_s=[1.0],
+                       frequency_hz=30.0, evaluation_start_s=3.0)
+  assert m["evaluation_start_s"] == 3.0
+  assert m["rms_error_deg"] == pytest.approx(math.sqrt(np.mean(err[t >= 3.0] ** 2)))
 
 
 def test_step_reference_is_the_paper_experiment():
