@@ -218,3 +218,16 @@ def test_compiled_twin_follows_euler_without_implicit_damping():
   explicit = fast(plant)
   _assert_identical(python, explicit)
   assert not np.array_equal(explicit.angle_rad, fast(plain_plant).angle_rad)  # the flag matters
+
+
+def test_a_word_that_equals_one_instances_pointer_by_chance_is_passed_over():
+  # find_words takes an offset only where every instance holds its own target: the first
+  # instance's decoy at word 1 is skipped for the true field at word 3.
+  import ctypes
+
+  from fesmj.plant.compiled import find_words
+  first = (ctypes.c_uint64 * 6)(0, 777, 0, 777, 0, 0)
+  second = (ctypes.c_uint64 * 6)(0, 5, 0, 888, 0, 0)
+  a, b = ctypes.addressof(first), ctypes.addressof(second)
+  assert find_words(a, {"field": 777}) == {"field": 8}  # alone, the decoy wins
+  assert find_words(a, {"field": 777}, ((b, {"field": 888}),)) == {"field": 24}

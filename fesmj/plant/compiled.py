@@ -73,15 +73,21 @@ def cache_dir() -> Path:
   return cache_root()
 
 
-def find_words(address: int, targets: dict[str, int]) -> dict[str, int]:
+def find_words(address: int, targets: dict[str, int],
+               others: tuple[tuple[int, dict[str, int]], ...] = ()) -> dict[str, int]:
   """Byte offsets of 8-byte words equal to the targets, scanning from ``address`` upward and
-  stopping once all are found (so it never reads past the last field sought)."""
+  stopping once all are found (so it never reads past the last field sought).
+
+  ``others``: (address, targets) of other instances of the same struct; a word counts only where
+  each of them holds its own target at the same offset too, so that a word that equals one
+  instance's pointer by chance (an earlier field holding the same address) is passed over."""
   remaining = dict(targets)
   found: dict[str, int] = {}
   for k in range(_MAX_SCAN_WORDS):
     value = ctypes.c_uint64.from_address(address + 8 * k).value
     for name, pointer in list(remaining.items()):
-      if value == pointer:
+      if value == pointer and all(
+          ctypes.c_uint64.from_address(a + 8 * k).value == t[name] for a, t in others):
         found[name] = 8 * k
         del remaining[name]
     if not remaining:
@@ -101,20 +107,27 @@ def struct_offsets(model: mujoco.MjModel, data_fields: tuple[str, ...] = DATA_FI
   """Byte offsets of ``data_fields`` in mjData and ``model_fields`` in mjModel (default the
   muscle callback's :data:`DATA_FIELDS`, :data:`MODEL_FIELDS`).
 
-  Derived from ``model`` and a fresh MjData, then verified on a second MjData and a copy of the
-  model (other addresses): each offset must hold that instance's pointer.
+  Derived from two fresh MjData and two copies of ``model`` (each offset must hold each
+  instance's own pointer: a word that equals one instance's pointer by chance, seen once in CI,
+  is passed over), then verified on a third of each (other addresses).
   """
-  data = mujoco.MjData(model)
-  offsets = {f"data.{k}": v for k, v in
-             find_words(data._address, {f: _pointer(data, f) for f in data_fields}).items()}
-  model_words = find_words(model._address, {f: _pointer(model, f) for f in model_fields})
+  data, second = mujoco.MjData(model), mujoco.MjData(model)
+  # Found where two instances both hold their own pointers (find_words), then verified on a
+  # third instance.
+  offsets = {f"data.{k}": v for k, v in find_words(
+      data._address, {f: _pointer(data, f) for f in data_fields},
+      ((second._address, {f: _pointer(second, f) for f in data_fields}),)).items()}
+  import copy
+  second_model = copy.copy(model)
+  model_words = find_words(
+      model._address, {f: _pointer(model, f) for f in model_fields},
+      ((second_model._address, {f: _pointer(second_model, f) for f in model_fields}),))
   offsets.update({f"model.{k}": v for k, v in model_words.items()})
   other_data = mujoco.MjData(model)
   for field in data_fields:
     word = ctypes.c_uint64.from_address(other_data._address + offsets[f"data.{field}"]).value
     if word != _pointer(other_data, field):
       raise RuntimeError(f"mjData.{field} offset {offsets[f'data.{field}']} did not verify")
-  import copy
   other_model = copy.copy(model)
   for field in model_fields:
     word = ctypes.c_uint64.from_address(other_model._address + offsets[f"model.{field}"]).value
