@@ -63,7 +63,6 @@ PLANT_LAYOUT = (
 #: hamstrings): the offset the muscle law reads its parameters at.
 Q_MUSCLE = PLANT_LAYOUT.index("quadriceps.max_force_n")
 H_MUSCLE = PLANT_LAYOUT.index("hamstrings.max_force_n")
-MUSCLE_OFFSETS = (Q_MUSCLE, H_MUSCLE)
 
 PULLEY_RADIUS = PLANT_LAYOUT.index("geometry.pulley_radius_m")
 THIGH_LENGTH = PLANT_LAYOUT.index("geometry.thigh_length_m")

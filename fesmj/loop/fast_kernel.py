@@ -54,6 +54,7 @@ rhs = _compiled(_twin.rhs, muscle_rates=muscle_rates, tendon_force=tendon_force,
 rk4_step = _compiled(_twin.rk4_step, rhs=rhs, **_generated)
 semi_implicit_euler_step = _compiled(_twin.semi_implicit_euler_step, rhs=rhs, **_generated)
 muscle_rk4_step = _compiled(_twin.muscle_rk4_step, muscle_rates=muscle_rates, **_generated)
+muscle_at_rest = _generated["muscle_at_rest"]
 
 
 # ... and the loop's sensor and delivery stages (fesmj.loop.delivery).

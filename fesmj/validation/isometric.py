@@ -91,7 +91,7 @@ def _integrator():
   from fesmj.jit import compile_function
   from fesmj.loop import fast_kernel
   return compile_function(_integrate, muscle_rk4_step=fast_kernel.muscle_rk4_step,
-                          muscle_at_rest=compile_function(muscle_at_rest))
+                          muscle_at_rest=fast_kernel.muscle_at_rest)
 
 
 def isometric_force(muscle: MuscleParams, u: np.ndarray, alpha: np.ndarray,
