@@ -43,7 +43,7 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
            "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows", "controller_keys",
-           "checked_controller_class", "ENTRY_POINT_GROUP", "ControlContext",
+           "checked_controller_class", "controller_class", "ENTRY_POINT_GROUP", "ControlContext",
            "register_controller", "NMPC"]
 
 DEFAULT_CONTROLLER = "hosm"
@@ -76,6 +76,12 @@ def _controller_class(name: str) -> type[Controller]:
   return checked_controller_class(name, cls)
 
 
+def controller_class(name: str) -> type[Controller]:
+  """The class of controller ``name`` (fesmj's, an installed package's or a user's
+  ``package.module:Class``), or the InputError that names it."""
+  return _controller_class(name)
+
+
 def checked_controller_class(name: str, cls: Any) -> type[Controller]:
   """``cls`` if it can run as a controller: a :class:`Controller` whose ``params_type`` is a
   dataclass of gains with defaults (each a ``ctrl.`` key); else an InputError naming ``name``."""
@@ -105,7 +111,8 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
       ``convergence_gain``, ``form``), of :class:`CoContractionParams` (``xi_q``, ``xi_h``,
       ``u_nom``, ``tau1``, ``tau2``),
       of :class:`FeedforwardParams` (``feedforward``, ``feedforward_lead_s``,
-      ``feedforward_accel_step_s``), or ``period_s`` (s). ``pulse_width_us`` is refused: the
+      ``feedforward_accel_step_s``), ``period_s`` (s) or ``budget_s`` (s, the computation
+      budget, :func:`controllers.base.computation_budget_s`). ``pulse_width_us`` is refused: the
       pulse width is the stimulator's, ``stim.pulse_width_us``.
     stim: the stimulation (I_max and the pulse width of every command; recruitment for a
       feedforward).
@@ -122,6 +129,7 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
   fields = {key: {f.name for f in dataclasses.fields(t)} for key, t in groups.items()}
   split: dict[str, dict[str, Any]] = {key: {} for key in groups}
   period = period_s if period_s is not None else DEFAULT_PERIOD_S
+  budget = None  # the law's default (controllers.base.computation_budget_s)
   for key, value in (overrides or {}).items():
     group = next((g for g, names in fields.items() if key in names), None)
     if group is not None:
@@ -130,16 +138,20 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
       raise InputError("ctrl.pulse_width_us", value,
                        "no controller key: set stim.pulse_width_us, the stimulator's pulse width "
                        "(one setting for every command of the run)")
-    elif key == "period_s":
+    elif key in ("period_s", "budget_s"):
       if isinstance(value, str):  # a plain decimal: "1_0e-4" is not read as 1e-3
-        period = parse_decimal(value, "ctrl.period_s", "s")
+        number = parse_decimal(value, f"ctrl.{key}", "s")
       else:
         try:
-          period = float(value)
+          number = float(value)
         except (TypeError, ValueError):
-          raise InputError("ctrl.period_s", value, "a number (s)") from None
+          raise InputError(f"ctrl.{key}", value, "a number (s)") from None
+      if key == "period_s":
+        period = number
+      else:
+        budget = number
     else:
-      allowed = ", ".join(sorted(set().union(*fields.values()) | {"period_s"}))
+      allowed = ", ".join(sorted(set().union(*fields.values()) | {"period_s", "budget_s"}))
       why = ""
       if key in {f.name for f in dataclasses.fields(CoContractionParams)}:
         why = f"{name} sets both currents itself (no co-contraction allocation); "
@@ -161,7 +173,8 @@ def make_controller(name: str = DEFAULT_CONTROLLER, overrides: Mapping[str, Any]
                      f"none with {name}: its model already previews the reference")
   model = PlantParams() if plant is None and cls.needs_model else plant
   return cls(params, ControlContext(CoContraction(alloc, stim), period, stim=stim, plant=model,
-                                    reference=reference, feedforward=feedforward))
+                                    reference=reference, feedforward=feedforward,
+                                    budget_s=budget))
 
 
 def _parameter_groups(cls) -> dict[str, type]:
@@ -179,7 +192,7 @@ def _parameter_groups(cls) -> dict[str, type]:
 def controller_keys(name: str) -> frozenset[str]:
   """The ``ctrl.`` keys (without the prefix) controller ``name`` takes."""
   return frozenset({f.name for record in _parameter_groups(_controller_class(name)).values()
-                    for f in dataclasses.fields(record)} | {"period_s"})
+                    for f in dataclasses.fields(record)} | {"period_s", "budget_s"})
 
 
 def controller_parameter_rows(name: str) -> list[tuple[str, Any, str, str]]:

@@ -32,7 +32,8 @@ from fesmj.stimulator import StimulationCommand
 from fesmj.records import apply_overrides, documented, quantity, validate_fields
 from fesmj.stimulator import StimulationParams
 
-__all__ = ["Controller", "ControlContext", "CONTROLLERS", "register_controller", "ControlSignals",
+__all__ = ["Controller", "ControlContext", "computation_budget_s", "CONTROLLERS",
+           "register_controller", "ControlSignals",
            "CoContractionParams", "CoContraction",
            "sliding_variable", "sign", "SIGN_ZERO", "allocate"]
 
@@ -162,6 +163,9 @@ class ControlContext:
       previews it; None: none given.
     feedforward: an optional t -> u_ff added to the law's u before the allocation
       (:mod:`controllers.feedforward`).
+    budget_s: the law's computation budget (s, ``ctrl.budget_s``): how long after a sample its
+      command is ready, 0 <= budget_s <= period_s (:func:`computation_budget_s`); None: the
+      law's declared default (:attr:`Controller.default_budget_s`, at most the period).
   """
 
   allocation: "CoContraction"
@@ -170,6 +174,24 @@ class ControlContext:
   plant: Any = None
   reference: Any = None
   feedforward: Callable[[float], float] | None = None
+  budget_s: float | None = None
+
+
+def computation_budget_s(cls: type, context: ControlContext) -> float:
+  """The computation budget (s) a law of class ``cls`` runs with in ``context``: the context's
+  (``ctrl.budget_s``), else the law's :attr:`Controller.default_budget_s`, capped at the
+  sampling period (a law sampled faster than it computes is given the whole period, and its
+  measured overruns say so). The loop delivers the command computed from the measurement of
+  sample k ``budget_s`` after that measurement, plus the device's command latency
+  (docs/loop.md, the computation budget)."""
+  budget = context.budget_s
+  if budget is not None:
+    if not (isinstance(budget, (int, float)) and not isinstance(budget, bool)
+            and math.isfinite(budget) and 0.0 <= budget <= context.period_s):
+      raise InputError("ctrl.budget_s", budget, f"a computation budget from 0 s to the sampling "
+                       f"period, {context.period_s:g} s (the next sample needs the law free)")
+    return float(budget)
+  return min(float(cls.default_budget_s), float(context.period_s))
 
 
 #: Every controller of fesmj by name, in the order they are registered
@@ -206,6 +228,15 @@ class Controller(abc.ABC):
   #: (the loop's model, :attr:`fesmj.config.RunConfig.model`; the paper's knee when none is
   #: given), and it takes no feedforward (its model previews the reference).
   needs_model: bool = False
+  #: the law's computation budget when ``ctrl.budget_s`` is not set (s; capped at the sampling
+  #: period, :func:`computation_budget_s`): 0 for a law of a few arithmetic operations, whose
+  #: call (tens of microseconds in Python, less compiled) ends within the physics step
+  #: (1e-4 s) it was sampled in, so the loop's step-rounded budget is 0 steps [choice]. A law
+  #: that computes longer declares its own, with its source.
+  default_budget_s: float = 0.0
+  #: where :attr:`default_budget_s` comes from (``fesmj list``, docs/controllers.md).
+  default_budget_source: str = ("[choice] 0 s: a few arithmetic operations per sample, "
+                                "within the physics step it was sampled in")
   #: whether the law's u goes through the co-contraction allocation (``ctrl.xi_q`` ...);
   #: False for a law that sets both currents itself.
   uses_allocation: bool = True
@@ -234,6 +265,8 @@ class Controller(abc.ABC):
     self.allocation = context.allocation
     self.period_s = float(period_s)
     self.feedforward = context.feedforward
+    #: the computation budget (s) the loop gives this law (:func:`computation_budget_s`).
+    self.budget_s = computation_budget_s(type(self), context)
     self.signals = ControlSignals()
     self.reset()
 

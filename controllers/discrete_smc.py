@@ -50,8 +50,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from controllers.base import (Controller, ControlSignals, register_controller, sign,
-                              sliding_variable)
+from controllers.base import (Controller, ControlSignals, computation_budget_s,
+                              register_controller, sign, sliding_variable)
 from controllers.hosm import ConvergenceGains, convergence_curve
 from controllers.twin_predictor import OMEGA, THETA, ObserverParams, TwinPredictor
 from fesmj.errors import InputError
@@ -109,13 +109,21 @@ class ImplicitSMC(Controller):
   name = "implicit_smc"
   params_type = ImplicitSMCParams
   needs_model = True
+  default_budget_s = 0.01
+  default_budget_source = (
+      "[choice] 10 ms: a pulse's computation (the observer's and the law's twin rollouts) "
+      "took 3.8 ms median and 5.6 ms at the 99th percentile on the clinical gait on a 2-core "
+      "laptop-class machine (fesmj run's computation_* metrics); about twice that, within a "
+      "third of the RehaStim 2's 33 ms pulse period")
 
   def __init__(self, params, context):
     if context.plant is None or context.stim is None:
       raise InputError("--controller", self.name, "a run with a plant and the stimulation (its "
                        "twin predicts)")
     self.plant, self.stim, self.reference = context.plant, context.stim, context.reference
-    self.predictor = TwinPredictor.observing(self.plant, self.stim, context.period_s, params)
+    self.predictor = TwinPredictor.observing(self.plant, self.stim, context.period_s, params,
+                                             computation_budget_s(type(self), context))
+    self.predictor.compile()  # numba compiles at the first call: not inside the first pulse
     super().__init__(params, context)
 
   def _reset(self) -> None:

@@ -26,11 +26,15 @@ onto the device's grid (:func:`fesmj.stimulator.devices.deliverable`, half-way v
 the recruitment threshold of the shifted warm start; IPOPT's own iterations stop at
 ``max_iterations``, so a solve is not converged and its iterate carries its round-off.
 
-Real time: the wall time of each pulse's whole computation (the observer, the solve, the
-fallback's check) is kept as its solve time and compared with the control period; one longer
-than the period is a missed deadline (the loop here waits for it, a real stimulator
-would not). :meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_median_s``,
-``missed_deadlines`` and ``fallback_solves`` into the run's metrics.
+Real time: the loop simulates the NMPC's computation budget (``ctrl.budget_s``, default
+:attr:`NMPC.default_budget_s`, a third of the RehaStim 2's pulse period): each command is sent
+that long after its measurement, whatever the solve took on this machine, and the prediction
+knows it (the budget is added to the command latency of its timing). The wall time of each
+pulse's whole computation (the observer, the solve, the fallback's check) is kept as its solve
+time: the run's ``computation_*`` metrics compare it with the budget
+(:func:`fesmj.loop.closed_loop.computation_metrics`), and :meth:`NMPC.metrics` reports
+``solve_time_max_s``, ``solve_time_median_s``, ``missed_deadlines`` (solves longer than the
+whole control period) and ``fallback_solves``.
 
 Tuning [choice], by hand on the clinical gait (twin backend; RMS error from the end of the
 first stride; goniometer noise seed 0 unless said), one change at a time from the first
@@ -72,7 +76,8 @@ import time
 
 import numpy as np
 
-from controllers.base import Controller, ControlSignals, register_controller
+from controllers.base import (Controller, ControlSignals, computation_budget_s,
+                              register_controller)
 from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
@@ -178,6 +183,12 @@ class NMPC(Controller):
   params_type = NMPCParams
   #: make_controller passes the reference, the plant and the stimulation.
   needs_model = True
+  default_budget_s = 1.0 / 90.0
+  default_budget_source = (
+      "[choice] a third of the RehaStim 2's 33 ms pulse period (1/90 s): with its 20 ms command "
+      "latency the command still meets the next pulse, and the controller keeps two thirds of "
+      "the period free. IPOPT's solves (about 30 ms median) do not meet it yet: the run's "
+      "over_budget_samples count them")
   #: It sets both currents itself: the co-contraction keys (xi, u_nom, tau) do not apply.
   uses_allocation = False
 
@@ -191,15 +202,18 @@ class NMPC(Controller):
       raise InputError("ctrl.period_s", period_s, f">= {MIN_PERIOD_S:g} s for nmpc (one solve "
                        "per sample): a device's pulse period, or e.g. --set ctrl.period_s=0.01")
     self.reference, self.plant_params, self.stim = reference, plant, stim
-    self.predictor = TwinPredictor.observing(plant, stim, float(period_s), params)
+    budget = computation_budget_s(type(self), context)
+    self.predictor = TwinPredictor.observing(plant, stim, float(period_s), params, budget)
     self.predictor.compile()  # not inside the first pulse's time
-    self._setup(params, float(period_s))
+    self._setup(params, float(period_s), budget)
     super().__init__(params, context)
 
-  def _setup(self, params: NMPCParams, period_s: float) -> None:
+  def _setup(self, params: NMPCParams, period_s: float, budget_s: float) -> None:
     stim, plant, h = self.stim, self.plant_params, MODEL_STEP_S
     device = stim.profile is not None
-    lat = latency_steps(stim.command_latency_s, h)
+    # From the sample to the device: the computation budget, then the command latency (each
+    # in whole steps, as the loop rounds them, fesmj.loop.delivery.make_pipeline).
+    lat = latency_steps(stim.command_latency_s, h) + latency_steps(budget_s, h)
     emd = (latency_steps(plant.quadriceps.electromechanical_delay_s, h),
            latency_steps(plant.hamstrings.electromechanical_delay_s, h))
     period_steps = max(1, int(round(period_s / h)))

@@ -154,10 +154,14 @@ class TwinPredictor:
     measurement_age_s: how old the measured angle is when the controller reads it (s): the
       sensor's latency plus half its sample period; the residual compares the measurement with
       the twin's angle that long ago (stepped back along the twin's velocity).
+    budget_s: the controller's computation budget (s): a command sampled at t_k is sent at
+      t_k + budget_s and delivered ``stim.command_latency_s`` later, as the loop does
+      (:mod:`fesmj.loop.delivery`, the computation budget).
   """
 
   def __init__(self, plant: PlantParams, stim: StimulationParams, period_s: float, *,
-               observer_gain: float, velocity_gain_per_s: float, measurement_age_s: float):
+               observer_gain: float, velocity_gain_per_s: float, measurement_age_s: float,
+               budget_s: float = 0.0):
     if plant.pulse_driven_muscles and stim.mode is not StimulationMode.PULSE_TRAIN:
       raise InputError("stim.mode", stim.mode.value, "pulse_train with a pulse-driven muscle "
                        "(activation.model ding2003: its calcium follows each pulse)")
@@ -175,7 +179,8 @@ class TwinPredictor:
     self.releases = tuple((m.activation.pulse_driven, float(m.activation.release_time_s),
                            float(m.activation.r0)) for m in (plant.quadriceps, plant.hamstrings))
     self.period_s = float(period_s)
-    self.latency_s = float(stim.command_latency_s)
+    # From the sample to the device: the computation budget, then the command latency.
+    self.latency_s = float(stim.command_latency_s) + float(budget_s)
     self.delay_q = self.latency_s + plant.quadriceps.electromechanical_delay_s
     self.delay_h = self.latency_s + plant.hamstrings.electromechanical_delay_s
     self.pw = float(stim.pulse_width_us)
@@ -203,11 +208,12 @@ class TwinPredictor:
 
   @classmethod
   def observing(cls, plant: PlantParams, stim: StimulationParams, period_s: float,
-                gains: ObserverParams) -> "TwinPredictor":
-    """The predictor with a controller's observer gains (:class:`ObserverParams`)."""
+                gains: ObserverParams, budget_s: float = 0.0) -> "TwinPredictor":
+    """The predictor with a controller's observer gains (:class:`ObserverParams`) and its
+    computation budget (s)."""
     return cls(plant, stim, period_s, observer_gain=gains.observer_gain,
                velocity_gain_per_s=gains.velocity_gain_per_s,
-               measurement_age_s=gains.measurement_age_s)
+               measurement_age_s=gains.measurement_age_s, budget_s=budget_s)
 
   def compile(self) -> None:
     """Compiles the rollout now (numba compiles a function at its first call): a controller

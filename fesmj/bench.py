@@ -19,6 +19,11 @@ Variants, each stepping the same knee geometry from rest under a constant stimul
   RehaStim 2 at 30 Hz, the goniometer, EMD: the patient-like loop's stages every step, the
   controller once per pulse), timed between the same references.
 
+With ``controllers=True`` (the default; ``--no-controllers`` skips them) the report's
+``controllers`` entry holds, per clinical controller (:data:`CLINICAL_CONTROLLERS`), its
+computation per pulse on the clinical gait against the budget the loop simulates
+(:func:`_controller_rows`).
+
 With ``env=True`` (``fesmj bench``'s default when Gymnasium is installed) the report's ``env``
 entry holds the environments' rows (:mod:`fesmj.envs.bench`): env steps per second of
 ``fesmj/KneeFES-v0`` and of its vector env on 1 and 2 threads, each env step's time over the
@@ -43,7 +48,7 @@ samples, the loop and the metrics). The start-up (import, model compilation, loa
 compiled code) is measured once, in a fresh process.
 
 May use: :mod:`fesmj.envs.bench`, :mod:`fesmj.errors`, :mod:`fesmj.timing`, :mod:`fesmj.layouts`,
-:mod:`fesmj.plant.callbacks`,
+:mod:`fesmj.config`, :mod:`fesmj.plant.callbacks`,
 :mod:`fesmj.plant.compiled`, :mod:`fesmj.plant.model`, :mod:`fesmj.scenarios.closed_loop`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.tracking`, :mod:`fesmj.twin`, :mod:`fesmj.loop.results`,
 mujoco, numpy.
@@ -240,10 +245,38 @@ def _env_rows(rounds: int) -> dict[str, Any]:
   return run_env_bench(rounds=ENV_ROUNDS_PER_ROUND * rounds)
 
 
+#: The clinical controllers whose computation per pulse ``fesmj bench`` reports (their
+#: ``controllers`` rows): the model-based laws made for the pulse-rate loop.
+CLINICAL_CONTROLLERS = ("implicit_smc", "ilc", "nmpc")
+
+
+def _controller_rows(duration_s: float | None = None) -> dict[str, Any]:
+  """Per clinical controller, its computation per pulse on the clinical gait (``fesmj run gait
+  --profile clinical --controller NAME``, the analytic twin; ``duration_s`` None: the
+  scenario's whole length): the median, 99th percentile and maximum wall time of a pulse's
+  computation against the budget the loop simulates, and how many pulses exceeded it
+  (:func:`fesmj.loop.closed_loop.computation_metrics`). One run each: the times are a
+  distribution over its pulses, measured beside the simulation, which they never change."""
+  from fesmj.tracking import run_tracking
+  rows = {}
+  for name in CLINICAL_CONTROLLERS:
+    m = run_tracking("gait", controller=name, profile="clinical", backend="analytic",
+                     duration_s=duration_s).metrics
+    rows[name] = {k: m[k] for k in ("computation_budget_s", "computation_median_s",
+                                    "computation_p99_s", "computation_max_s",
+                                    "computation_samples", "over_budget_samples")}
+  from fesmj.config import RunConfig
+  period = 1.0 / RunConfig.parse(profile="clinical").stimulation.frequency_hz
+  for row in rows.values():
+    row["pulse_period_s"] = period
+  return dict(scenario="gait", profile="clinical", backend="analytic", rows=rows)
+
+
 def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True,
-              env: bool = True) -> dict[str, Any]:
+              env: bool = True, controllers: bool = True) -> dict[str, Any]:
   """Measures every variant for every integrator, interleaved (module docstring); returns the
-  report (the README lists its keys)."""
+  report (the README lists its keys). ``controllers``: also the clinical controllers'
+  computation per pulse (:func:`_controller_rows`, the report's ``controllers``)."""
   from fesmj.errors import InputError
   if not 1 <= steps <= MAX_STEPS:
     raise InputError("--steps", steps, f"a whole number of physics steps, 1 to {MAX_STEPS:,}")
@@ -326,4 +359,6 @@ def run_bench(steps: int = 20000, rounds: int = 5, scenario: bool = True,
     report["startup_s"] = _startup_s()
   if env:
     report["env"] = _env_rows(rounds)
+  if controllers:
+    report["controllers"] = _controller_rows()
   return report

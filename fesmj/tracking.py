@@ -25,7 +25,7 @@ import numpy as np
 import controllers
 from fesmj.config import RunConfig, SolverOptions
 from fesmj.errors import InputError
-from fesmj.loop.closed_loop import ClosedLoop
+from fesmj.loop.closed_loop import ClosedLoop, computation_metrics
 from fesmj.loop.simulate import (Backend, KneeState, SimResult, steps_for,
                                  period_to_steps, simulate)
 from fesmj.metrics import tracking_metrics
@@ -154,7 +154,11 @@ def record_run(config: RunConfig, prepared: "PreparedRun", source, name: str,
   them) and the record, ``saved(sim)`` its configuration. ``name`` names the controller in the
   metrics; ``backend`` defaults to the configuration's."""
   scen, plant, stim = prepared.scenario, prepared.plant, prepared.stim
+  # A controller computes within its budget (controllers.base.computation_budget_s), which
+  # the loop simulates; any other source (fesmj optimal's replay of a computed sequence)
+  # computes nothing per pulse, and its calls are not timed as a controller's.
   loop = ClosedLoop(source, scen.reference)
+  is_controller = isinstance(source, controllers.Controller)
   bar = Progress(scen.duration_s, progress)
   try:
     sim = simulate(plant, stim, loop, duration_s=scen.duration_s,
@@ -175,7 +179,8 @@ def record_run(config: RunConfig, prepared: "PreparedRun", source, name: str,
   metrics = dict(scenario=scen.name, controller=name, backend=sim.backend,
                  preset=config.preset, duration_s=float(t[-1]), **metrics,
                  mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
-                 **loop_metrics(config, sim))
+                 **loop_metrics(config, sim),
+                 **computation_metrics(loop.compute_s if is_controller else (), loop.budget_s))
   if extra_metrics is not None:
     metrics.update(extra_metrics())  # a controller's own figures (the NMPC's solve times)
   return TrackingRun(scenario=scen, controller=name, backend=sim.backend, preset=config.preset,

@@ -114,7 +114,9 @@ def summarise(metrics: dict) -> dict:
              clipped_commands=metrics["clipped_commands"], wall_s=metrics["wall_s"])
   for key in ("solve_time_median_s", "solve_time_max_s", "missed_deadlines", "solves",
               "unconverged_solves", "fallback_solves",
-              "control_period_s"):  # an NMPC's real-time figures
+              "control_period_s",  # an NMPC's real-time figures
+              "computation_budget_s", "computation_median_s", "computation_p99_s",
+              "computation_max_s", "computation_samples", "over_budget_samples"):
     if key in metrics:
       row[key] = metrics[key]
   if settle:
@@ -191,6 +193,63 @@ def run_mismatch() -> list[dict]:
   return rows
 
 
+#: The computation budgets the model-based controllers run the clinical gait with besides their
+#: defaults (``ctrl.budget_s``): 0, the instantaneous loop every run had before the budget
+#: was simulated (a command acting at the measurement it was computed from), and one whole
+#: pulse period of the clinical profile's 30 Hz, the most a budget may be.
+BUDGETS = (("instantaneous", "0"), ("one pulse period", repr(1.0 / 30.0)))
+
+
+def run_budgets() -> list[dict]:
+  """The model-based controllers on the clinical gait (physio knee, MuJoCo, model exact) at
+  each of :data:`BUDGETS`: what the computation budget costs."""
+  from fesmj.tracking import run_tracking
+  rows = []
+  for label, budget in BUDGETS:
+    for controller in MODEL_BASED:
+      run = run_tracking("gait", controller=controller, profile="clinical",
+                         overrides={"ctrl.budget_s": budget})
+      rows.append(dict(label=label, controller=controller, budget_s=float(budget),
+                       metrics=summarise(run.metrics)))
+      print(f"budget {label}: {controller:13s} RMS {run.metrics['rms_error_deg']:.3f} deg",
+            flush=True)
+  return rows
+
+
+def budget_table(results: dict) -> str:
+  """Per model-based controller on the clinical gait: the RMS error at its default budget (the
+  runs of the gait table) and at each of :data:`BUDGETS`, each over the physical limit where
+  one was measured, and its measured computation per pulse against its default budget."""
+  rows = results.get("budgets", [])
+  if not rows:
+    return "(not run: --quick)"
+  limit = results["optimal_rms_deg"].get("clinical|gait")
+
+  def cell(m, budget_s):
+    ratio = f" ({m['rms_error_deg'] / limit:.2f}×)" if limit else ""
+    return f"{m['rms_error_deg']:.3f}°{ratio} at {1e3 * budget_s:.1f} ms"
+  labels = [label for label, _ in BUDGETS]
+  lines = ["| controller | its default budget | " + " | ".join(labels)
+           + " | measured per pulse: median / 99th percentile / max | pulses over its budget |",
+           "|" + "---|" * (4 + len(labels))]
+  for controller in MODEL_BASED:
+    m = _run(results, "clinical", "gait", controller)
+    if m is None or "computation_budget_s" not in m:
+      continue
+    cells = [f"`{controller}`", cell(m, m["computation_budget_s"])]
+    for label in labels:
+      r = next((r for r in rows if r["label"] == label and r["controller"] == controller), None)
+      cells.append(cell(r["metrics"], r["budget_s"]) if r else "n/a")
+    timed = m["computation_median_s"] is not None
+    cells.append(" / ".join(f"{1e3 * m[k]:.1f} ms" for k in ("computation_median_s",
+                                                             "computation_p99_s",
+                                                             "computation_max_s"))
+                 if timed else "not timed")
+    cells.append(f"{m['over_budget_samples']} of {m['computation_samples']}" if timed else "")
+    lines.append("| " + " | ".join(cells) + " |")
+  return "\n".join(lines)
+
+
 def mismatch_table(results: dict) -> str:
   """RMS error of each model-based controller on the clinical gait, with its model exact and
   with each :data:`MISMATCH`."""
@@ -247,6 +306,7 @@ def run_all(quick: bool) -> tuple[dict, dict]:
   return dict(loops=[dict(name=n, label=lab, profile=p, preset=s) for n, lab, p, s in loops],
               runs=runs, optimal_rms_deg=optimal, optimal_available=False,
               mismatch=[] if quick else run_mismatch(),
+              budgets=[] if quick else run_budgets(),
               hamstrings_limit_deg=hamstrings_limit_deg(), gains_clinical=gains,
               ideal_period_s=float(IDEAL_PERIOD_S), quick=quick), series
 
@@ -364,6 +424,14 @@ def findings(results: dict) -> str:
         lines.append(f"- `gait`, clinical (physio knee): the best, `{top['controller']}` "
                      f"({m['rms_error_deg']:.2f}° RMS), is {verdict} {LIMIT_BAR:g}× of {of} "
                      f"({m['rms_error_deg']:.2f}° against {LIMIT_BAR * limit:.2f}°)")
+      for r in rows:
+        m = r["metrics"]
+        if m.get("computation_median_s") is not None and m["computation_budget_s"] > 0:
+          lines.append(f"- `{scenario}`, clinical (physio knee): `{r['controller']}` runs with "
+                       f"a computation budget of {1e3 * m['computation_budget_s']:.1f} ms "
+                       f"(simulated); measured per pulse {1e3 * m['computation_p99_s']:.1f} ms "
+                       f"at the 99th percentile: {m['over_budget_samples']} of "
+                       f"{m['computation_samples']} pulses over it")
       nmpc = next((r["metrics"] for r in rows if r["controller"] == "nmpc"), None)
       if nmpc and "solve_time_median_s" in nmpc:
         lines.append(f"- `{scenario}`, clinical (physio knee): `nmpc` solves in "

@@ -445,6 +445,11 @@ def _clinical_mismatch_table(data):
   return _script("clinical_control").mismatch_table(data["results"])
 
 
+@renderer("scripts/clinical_control.py", "budget_table")
+def _clinical_budget_table(data):
+  return _script("clinical_control").budget_table(data["results"])
+
+
 @renderer("scripts/optimal_study.py", "limit_table")
 def _optimal_limit_table(data):
   return _script("optimal_study").limit_table(data)

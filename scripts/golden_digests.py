@@ -79,11 +79,15 @@ CASES["sweep-steps-seed7"] = (
 #: true angle and velocity for the ideal sensor, checked in tests/test_patient_loop.py), the
 #: muscles' fitness (1 without fatigue, checked in tests/test_fatigue.py), a pulse-driven
 #: activation's calcium (0 with the binary input, checked in tests/test_muscle.py) and the
-#: loop's metrics (profile, device, sensor, seed, clipped commands, pulses).
+#: loop's metrics (profile, device, sensor, seed, clipped commands, pulses) and the
+#: controller's computation against its budget (the budget 0 on every case here, its effect
+#: checked in tests/test_budget.py; the times measured, not simulated).
 ADDED_COLUMNS = ("angle_measured_deg", "velocity_estimated_deg_s", "fitness_q", "fitness_h",
                  "fitness_mujoco_q", "fitness_mujoco_h", "fitness_analytic_q",
                  "fitness_analytic_h", "calcium_q", "calcium_h")
-ADDED_METRICS = ("profile", "stimulator", "sensor", "seed", "clipped_commands", "pulses")
+ADDED_METRICS = ("profile", "stimulator", "sensor", "seed", "clipped_commands", "pulses",
+                 "computation_budget_s", "computation_median_s", "computation_p99_s",
+                 "computation_max_s", "computation_samples", "over_budget_samples")
 
 
 def _strip_wall(value):

@@ -124,6 +124,12 @@ def fake_bench(monkeypatch):
                            ratio_to_plain=1.125, ratio_to_plain_min=1.0625)},
       anchor_missing="not installed"))
   monkeypatch.setattr(bench, "_scenario_steps", lambda: 120000)
+  monkeypatch.setattr(bench, "_controller_rows", lambda: dict(
+      scenario="gait", profile="clinical", backend="analytic",
+      rows={"nmpc": dict(computation_budget_s=0.0111, computation_median_s=0.0301,
+                         computation_p99_s=0.0405, computation_max_s=0.0452,
+                         computation_samples=223, over_budget_samples=221,
+                         pulse_period_s=1 / 30)}))
   return machine
 
 
@@ -182,12 +188,30 @@ def test_bench_cli_prints_the_interleaved_report(fake_bench, capsys):
   report = json.loads(capsys.readouterr().out)
   assert report["rounds"] == 2 and len(report["ratio_per_round"]["compiled"]["RK4"]) == 2
   assert report["env"]["rows"]["single"]["env_steps_per_s"] == 5002.0
+  assert report["controllers"]["rows"]["nmpc"]["over_budget_samples"] == 221
   assert main(["bench", "--json", "--steps", "100", "--rounds", "2", "--no-env"]) == 0
   assert "env" not in json.loads(capsys.readouterr().out)
+  assert main(["bench", "--steps", "100", "--rounds", "2", "--no-env"]) == 0
+  out = capsys.readouterr().out
+  assert "nmpc" in out and "40.500 ms" in out and "221 of 223 pulses over it" in out
+  assert main(["bench", "--json", "--steps", "100", "--rounds", "2", "--no-controllers"]) == 0
+  assert "controllers" not in json.loads(capsys.readouterr().out)
+
+
+def test_bench_controller_rows_time_each_pulse_against_its_budget():
+  from fesmj import bench
+  entry = bench._controller_rows(duration_s=0.6)
+  assert set(entry["rows"]) == set(bench.CLINICAL_CONTROLLERS)
+  for name, row in entry["rows"].items():
+    assert row["computation_samples"] == 18  # 0.6 s at 30 Hz, one computation per pulse
+    assert 0.0 < row["computation_median_s"] <= row["computation_p99_s"] \
+        <= row["computation_max_s"], name
+    assert row["computation_budget_s"] <= row["pulse_period_s"] == pytest.approx(1 / 30)
+    assert 0 <= row["over_budget_samples"] <= 18
 
 
 def test_bench_report_has_every_path_and_integrator():
-  report = run_bench(steps=300, rounds=2, scenario=False, env=False)
+  report = run_bench(steps=300, rounds=2, scenario=False, env=False, controllers=False)
   for key in KEYS:
     assert set(report[key]) == set(BENCH_INTEGRATORS)
     assert all(v > 0 and math.isfinite(v) for v in report[key].values())
@@ -202,7 +226,8 @@ def test_bench_report_has_every_path_and_integrator():
 
 
 def test_bench_cli_json_and_bad_input(capsys):
-  assert main(["bench", "--json", "--steps", "200", "--rounds", "1", "--no-scenario"]) == 0
+  assert main(["bench", "--json", "--steps", "200", "--rounds", "1", "--no-scenario",
+               "--no-controllers"]) == 0
   report = json.loads(capsys.readouterr().out)
   for key in KEYS:
     assert key in report

@@ -7,6 +7,7 @@ import pytest
 from fesmj.config import RunConfig
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
+from fesmj.loop.closed_loop import MEASURED_METRICS
 from fesmj.tracking import prepare_run, run_tracking
 
 GAIT = dict(preset=None, controller="implicit_smc", scenario="gait", profile="clinical")
@@ -24,7 +25,8 @@ def test_model_settings_change_the_controllers_model_and_not_the_plant():
   assert prepared.plant.params == plain.plant
   twin = prepared.controller.predictor
   np.testing.assert_array_equal(twin.p, np.array(pack_plant(config.model), dtype=float))
-  assert twin.delay_h == pytest.approx(prepared.stim.command_latency_s + 0.027, abs=1e-15)
+  assert twin.delay_h == pytest.approx(prepared.stim.command_latency_s
+                                       + prepared.controller.budget_s + 0.027, abs=1e-15)
 
 
 def test_a_model_equal_to_the_plant_runs_bit_for_bit_as_none_and_another_differs():
@@ -32,6 +34,8 @@ def test_a_model_equal_to_the_plant_runs_bit_for_bit_as_none_and_another_differs
     m = run_tracking("steps", controller="implicit_smc", profile="clinical", backend="analytic",
                      duration_s=1.5, overrides=over).metrics
     m.pop("wall_s")
+    for key in MEASURED_METRICS:  # this machine's timings, not the run's result
+      m.pop(key)
     return m
 
   same = RunConfig.parse({}, **GAIT).plant.quadriceps.max_force_n

@@ -123,7 +123,9 @@ def test_nmpc_starts_each_solve_from_the_twin_observer_fed_what_it_sent():
   ctrl.problem.solve = spy
   config = RunConfig.parse({}, preset="paper", controller="hosm", scenario="steps")
   twin = TwinPredictor(config.load_plant().params, config.stimulation, 0.02, observer_gain=0.45,
-                       velocity_gain_per_s=2.5, measurement_age_s=0.004)
+                       velocity_gain_per_s=2.5, measurement_age_s=0.004,
+                       budget_s=ctrl.budget_s)
+  assert ctrl.budget_s > 0.0  # its default, which its twin must know as well
   measured = [(math.pi / 2, 0.0), (math.pi / 2 + 0.01, 0.3), (math.pi / 2 + 0.03, 0.2)]
   for k, (angle, rate) in enumerate(measured):
     cmd = ctrl(0.02 * k, angle, rate, math.radians(100.0), 0.0)

@@ -94,7 +94,8 @@ def test_implicit_smc_is_built_with_its_twin_and_refuses_a_feedforward():
   ctrl = controllers.make_controller("implicit_smc", {"horizon_s": 0.07, "slope_per_s": 6.0},
                                      stim=stim, plant=PlantParams())
   assert ctrl.params.horizon_s == 0.07 and ctrl.params.slope_per_s == 6.0
-  assert ctrl.predictor.delay_q == 0.0  # the paper's loop: no latency, no EMD
+  # The paper's loop: no latency, no EMD; its 10 ms budget capped at the 1e-4 s period.
+  assert ctrl.budget_s == 1e-4 and ctrl.predictor.delay_q == 1e-4
   with pytest.raises(InputError, match="ctrl.feedforward"):
     controllers.make_controller("implicit_smc", {"feedforward": "inverse_model"}, stim=stim,
                                 plant=PlantParams(), reference=lambda t: (1.0, 0.0))

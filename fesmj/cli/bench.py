@@ -32,12 +32,15 @@ def add_parser(sub) -> None:
                      help="skip the closed loop, the 12 s step scenario and the start-up time")
   bench.add_argument("--no-env", action="store_true",
                      help="skip the Gymnasium environments' rows (env steps per second)")
+  bench.add_argument("--no-controllers", action="store_true",
+                     help="skip the clinical controllers' rows (computation per pulse against "
+                          "the budget, on the clinical gait)")
 
 
 def run(args) -> int:
   from fesmj.bench import BENCH_INTEGRATORS, run_bench
   report = run_bench(steps=args.steps, rounds=args.rounds, scenario=not args.no_scenario,
-                     env=not args.no_env)
+                     env=not args.no_env, controllers=not args.no_controllers)
   if args.json:
     print(json.dumps(report), flush=True)
     return 0
@@ -74,7 +77,20 @@ def run(args) -> int:
     print(f"  start-up (import, model, cached compiled code): {report['startup_s']:.2f} s")
   if "env" in report:
     _print_env(report["env"])
+  if "controllers" in report:
+    _print_controllers(report["controllers"])
   return 0
+
+
+def _print_controllers(entry: dict) -> None:
+  print(f"  clinical controllers, computation per pulse on the {entry['scenario']} "
+        f"(--profile {entry['profile']}), measured against the simulated budget:")
+  for name, r in entry["rows"].items():
+    print(f"    {name:14s} median {r['computation_median_s'] * 1e3:7.3f} ms, 99th percentile "
+          f"{r['computation_p99_s'] * 1e3:7.3f} ms, max {r['computation_max_s'] * 1e3:7.3f} ms; "
+          f"budget {r['computation_budget_s'] * 1e3:6.3f} ms of the "
+          f"{r['pulse_period_s'] * 1e3:.1f} ms pulse period; {r['over_budget_samples']} of "
+          f"{r['computation_samples']} pulses over it")
 
 
 def _print_env(env: dict) -> None:

@@ -121,3 +121,7 @@ def _list_controllers(names: list[str], args) -> None:
       text = source if args.sources else source.split("]")[0] + "]"
       print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
     print(f"  {'ctrl.period_s':38s} {controllers.DEFAULT_PERIOD_S:>10g} {'s':10s} [paper]")
+    law = controllers.controller_class(name)
+    source = law.default_budget_source
+    print(f"  {'ctrl.budget_s':38s} {law.default_budget_s:>10.6g} {'s':10s} "
+          f"{source if args.sources else source.split(']')[0] + ']'}")

@@ -115,6 +115,9 @@ def _run_into(args, overrides, ending) -> int:
   ending.writing()  # a signal now stops the writers, which remove what they staged
   status = report_result(args, run.metrics, lambda: _print_run_summary(run),
                    lambda: write_run_outputs(run, args.out, plot=not args.no_plots))
+  warning = budget_warning(run.metrics)
+  if warning:
+    print(f"fesmj: warning: {warning}", file=sys.stderr)
   if args.video:
     from pathlib import Path
     video = Path(args.out) / "video.mp4"
@@ -145,8 +148,30 @@ def _print_run_summary(run) -> None:
   i, q = m["max_current_ma"], m["charge_mc"]
   print(f"  peak current: quadriceps {i['quadriceps']:.1f} mA, hamstrings {i['hamstrings']:.1f} "
         f"mA; charge: quadriceps {q['quadriceps']:.3f} mC, hamstrings {q['hamstrings']:.3f} mC")
+  if m["computation_median_s"] is not None:
+    print(f"  computation per sample (measured, not simulated): median "
+          f"{m['computation_median_s'] * 1e3:.3f} ms, 99th percentile "
+          f"{m['computation_p99_s'] * 1e3:.3f} ms, max {m['computation_max_s'] * 1e3:.3f} ms; "
+          f"budget {m['computation_budget_s'] * 1e3:.3f} ms (simulated)")
+  else:
+    print(f"  computation budget {m['computation_budget_s'] * 1e3:.3f} ms (simulated; the "
+          f"compiled loop ran the law, so its time per sample was not measured)")
   print(f"  wall time {m['wall_s']:.2f} s; MuJoCo warnings: {m['mujoco_warnings'] or 'none'}",
         flush=True)
+
+
+def budget_warning(metrics) -> str | None:
+  """The line that says how many samples took longer than the budget the loop simulated, or
+  None: none did, none was measured, or the budget is 0, the idealised loop a law of a few
+  operations declares (a command acting at its own measurement: every sample takes longer,
+  and ``over_budget_samples`` says so, but no device claim was made to warn about)."""
+  over = metrics.get("over_budget_samples")
+  if not over or not metrics["computation_budget_s"] > 0.0:
+    return None
+  return (f"{over} of {metrics['computation_samples']} samples took longer than the "
+          f"controller's computation budget of {metrics['computation_budget_s'] * 1e3:.3f} ms "
+          f"(max {metrics['computation_max_s'] * 1e3:.3f} ms): the simulation assumed the "
+          f"budget (ctrl.budget_s); a device would have had the command later")
 
 
 #: The options that define a run, which ``--config`` replaces (name, default).

@@ -75,8 +75,8 @@ class Episode:
     self.task = task
     self.plant, self.values, self.noise_seed = plant, values, noise_seed
     self.pipe = make_pipeline(self.plant.params, stim, task.config.sensor, timestep_s=task.h,
-                              n_steps=task.n_total,
-                              control_period_steps=task.control_period_steps, seed=noise_seed)
+                              n_steps=task.n_total, control_period_steps=task.control_period_steps,
+                              seed=noise_seed, budget_s=task.options.budget_s)
     self.stim = stim
     bounds = np.append(self.pipe.control_steps(task.n_total, task.h), task.n_total)
     self.bounds = [int(b) for b in bounds]  # env step k: physics steps [bounds[k], bounds[k+1])

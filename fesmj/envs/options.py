@@ -101,6 +101,10 @@ class EnvOptions:
     timestep_s, integrator: the physics step (s) and MuJoCo integrator (None: the MJCF's RK4).
     control_period_s: one env step (s); None: one pulse with a device, else
       :data:`DEFAULT_CONTROL_PERIOD_S`. A whole number of physics steps.
+    budget_s: the policy's computation budget (s), from 0 to one env step: the action chosen
+      from the observation at an env step is sent that long after it and delivered after the
+      device's latency (:mod:`fesmj.loop.delivery`, as ``ctrl.budget_s`` for ``fesmj run``); 0
+      (the default) as before: the action acts at the observation's instant.
     preview: how many future reference samples (at the next control instants) are observed,
       0 to :data:`MAX_PREVIEW`.
     pulse_width_action: a third action entry sets the pulse width (a device's range; the
@@ -129,6 +133,7 @@ class EnvOptions:
   timestep_s: float = DEFAULT_TIMESTEP_S
   integrator: str | None = None
   control_period_s: float | None = None
+  budget_s: float = 0.0
   preview: int = 5
   pulse_width_action: bool = False
   observe_state: bool = False
@@ -149,6 +154,7 @@ class EnvOptions:
     _number(self, "timestep_s")
     if self.control_period_s is not None:
       _number(self, "control_period_s")
+    _number(self, "budget_s", zero=True)
     _number(self, "preview", integer=True, zero=True, at_most=MAX_PREVIEW)
     _number(self, "error_scale_deg")
     _number(self, "charge_weight", zero=True, at_most=1.0)  # keeps the reward within [0, 1]

@@ -71,6 +71,10 @@ class KneeTask:
                                                   "control_period_s")
     self.control_period_s = (1.0 / self.stim.frequency_hz if self.control_period_steps is None
                              else self.control_period_steps * self.h)
+    if options.budget_s > self.control_period_s:
+      raise InputError("budget_s", options.budget_s, f"from 0 s to one env step, "
+                       f"{self.control_period_s:g} s (the next observation needs the policy "
+                       "free)")
     # The reference at every physics step (rad), computed once: episodes share it.
     t = np.arange(self.n_total + 1) * self.h
     self.ref = np.array([self.scenario.reference(float(x))[0] for x in t], dtype=float)

@@ -6,14 +6,19 @@ call signature and a ``signals`` attribute) and a reference into the command sou
 loop holds each command for the control period on either backend. Controllers are passed in,
 never looked up by name here.
 
+Each call's wall time is kept (:attr:`ClosedLoop.compute_s`) for the run's computation
+figures (:func:`computation_metrics`); nothing the loop simulates reads it.
+
 May use: numpy.
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
-__all__ = ["ClosedLoop", "held_signals"]
+__all__ = ["ClosedLoop", "held_signals", "computation_metrics", "MEASURED_METRICS"]
 
 
 class ClosedLoop:
@@ -28,10 +33,20 @@ class ClosedLoop:
     self.controller = controller
     self.reference = reference
     self._log: list[tuple[float, float, float, float, float]] = []
+    #: the controller's computation budget (s), which the loop simulates
+    #: (:func:`fesmj.loop.simulate.simulate`): a :class:`controllers.Controller`'s
+    #: ``budget_s``; an object without one (a replayed sequence) computes nothing per sample.
+    self.budget_s = float(getattr(controller, "budget_s", 0.0))
+    #: the wall time (s) of each of the controller's calls, measured beside the simulation
+    #: and never read by it (the loop simulates the controller's declared budget instead);
+    #: empty when a compiled loop ran the law (:meth:`set_log`).
+    self.compute_s: list[float] = []
 
   def __call__(self, time_s: float, angle_rad: float, velocity_rad_s: float):
     ref_angle, ref_rate = self.reference(time_s)
+    started = time.perf_counter()
     command = self.controller(time_s, angle_rad, velocity_rad_s, ref_angle, ref_rate)
+    self.compute_s.append(time.perf_counter() - started)
     sig = self.controller.signals
     self._log.append((time_s, ref_angle, ref_rate, sig.s, sig.u))
     return command
@@ -54,3 +69,25 @@ def held_signals(log: np.ndarray, time_s: np.ndarray) -> dict[str, np.ndarray]:
     return dict(s=nan, u=nan)
   idx = np.clip(np.searchsorted(log[:, 0], time_s + 1e-12, side="right") - 1, 0, len(log) - 1)
   return dict(s=log[idx, 3], u=log[idx, 4])
+
+
+#: The keys of :func:`computation_metrics` that are measured on this machine, not simulated:
+#: they differ from run to run (as ``wall_s`` does); every other metric of a run does not.
+MEASURED_METRICS = ("computation_median_s", "computation_p99_s", "computation_max_s",
+                    "over_budget_samples")
+
+
+def computation_metrics(compute_s, budget_s: float) -> dict:
+  """The measured computation per sample against the budget the loop simulated: the median,
+  99th percentile (numpy's linear interpolation) and maximum wall time (s) of the controller's
+  calls, and how many exceeded ``budget_s``; the times None when none were measured (a
+  compiled loop ran the law). Measured on this machine beside the simulation: they say
+  whether a device could run the law within its budget, and never change the result."""
+  t = np.asarray(compute_s, dtype=float)
+  measured = bool(t.size)
+  return dict(computation_budget_s=float(budget_s),
+              computation_median_s=float(np.median(t)) if measured else None,
+              computation_p99_s=float(np.percentile(t, 99.0)) if measured else None,
+              computation_max_s=float(t.max()) if measured else None,
+              computation_samples=int(t.size),
+              over_budget_samples=int(np.sum(t > budget_s)) if measured else None)

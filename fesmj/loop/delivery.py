@@ -20,12 +20,18 @@ Per physics step n (t = n h), in this order:
    (:func:`control_instant`: every ``control_period_steps`` steps, or at the device's pulse
    onsets).
 3. :func:`deliver`: the held command enters a ring buffer; the device reads it
-   ``latency_steps`` later. The ideal stimulator delivers it as it is. A device delivers only at
-   its pulse onsets (:func:`pulse_onset`, at steps m with floor(m h f + 1e-9) new, m counted
-   from the latency), on its grid and within its range (:func:`fesmj.stimulator.devices.
-   deliverable`; the current ceiling is the device's, I_max and the charge bound at the pulse
-   width, the least of them), counting each clipped command, and holds the pulse's values until
-   the next onset. Before the first command has arrived nothing is delivered.
+   ``latency_steps`` later: the controller's computation budget (``ctrl.budget_s``, from a
+   sample to its command being sent) plus the device's command latency, each rounded to whole
+   steps. The device's pulse clock counts from there: the command of sample k takes effect at
+   the pulse budget + latency after its measurement, the device delivering the previous one
+   until then (a real-time loop's schedule: sample, compute within the budget, send; the
+   budget simulated, never this machine's computing time). The ideal stimulator delivers it as
+   it is. A device delivers only at its pulse onsets (:func:`pulse_onset`, at steps m with
+   floor(m h f + 1e-9) new, m counted from the budget and latency), on its grid and within its
+   range (:func:`fesmj.stimulator.devices.deliverable`; the current ceiling is the device's,
+   I_max and the charge bound at the pulse width, the least of them), counting each clipped
+   command, and holds the pulse's values until the next onset. Before the first command has
+   arrived nothing is delivered.
 4. Electromechanical delay: muscle i's inputs at step n come from the pulse delivered
    ``emd_i_steps`` earlier: U = (u_ch, alpha) of that pulse (MODEL.md section 5), with the
    pulse-train chemical input timed from that pulse's onset for a device, from the
@@ -335,9 +341,11 @@ def check_pulse_driven(plant_params, stim) -> None:
 
 
 def make_pipeline(plant_params, stim, sensor, *, timestep_s: float, n_steps: int,
-                  control_period_steps: int | None, seed: int | None) -> Pipeline:
+                  control_period_steps: int | None, seed: int | None,
+                  budget_s: float = 0.0) -> Pipeline:
   """The arrays of one run (``control_period_steps`` None: the controller samples at the
-  device's pulse onsets, which needs a device)."""
+  device's pulse onsets, which needs a device; ``budget_s`` the controller's computation
+  budget, s, delaying each command before the device's latency, module docstring 3)."""
   from fesmj.errors import InputError
   from fesmj.sensors import latency_steps, sample_steps, sensor_noise
   h = timestep_s
@@ -345,7 +353,9 @@ def make_pipeline(plant_params, stim, sensor, *, timestep_s: float, n_steps: int
   if control_period_steps is None and profile is None:
     raise InputError("control_period_steps", None, "an integer >= 1 with the ideal stimulator "
                      "(only a device has pulse onsets to sample at)")
-  lat = latency_steps(stim.command_latency_s, h)
+  if not (isinstance(budget_s, (int, float)) and math.isfinite(budget_s) and budget_s >= 0.0):
+    raise InputError("ctrl.budget_s", budget_s, "a finite computation budget >= 0 s")
+  lat = latency_steps(stim.command_latency_s, h) + latency_steps(budget_s, h)
   emd_q = latency_steps(plant_params.quadriceps.electromechanical_delay_s, h)
   emd_h = latency_steps(plant_params.hamstrings.electromechanical_delay_s, h)
   check_pulse_driven(plant_params, stim)

@@ -88,7 +88,8 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
              control_period_steps: int | None = 1, record_every: int = 1,
              progress: Callable[[float], None] | None = None,
              external_torque: Callable[[float], float] | None = None,
-             sensor: SensorParams = SensorParams(), seed: int | None = 0) -> SimResult:
+             sensor: SensorParams = SensorParams(), seed: int | None = 0,
+             budget_s: float | None = None) -> SimResult:
   """Runs one simulation of the knee under a command source.
 
   Args:
@@ -117,6 +118,12 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     sensor: what the command source is told (:class:`fesmj.sensors.SensorParams`; default the
       ideal sensor: the true angle and velocity).
     seed: the sensor noise's seed (:func:`fesmj.sensors.sensor_noise`).
+    budget_s: the command source's computation budget (s; None: a
+      :class:`~fesmj.loop.closed_loop.ClosedLoop`'s, its controller's
+      :attr:`controllers.Controller.budget_s`, else 0): each command is sent that long after the
+      measurement it was computed from, then delivered after the device's latency
+      (:mod:`fesmj.loop.delivery`); simulated, so that the result never depends on how long
+      the source took on this machine.
 
   Raises:
     InputError: a bad argument or a command outside the stimulator's limits.
@@ -131,8 +138,11 @@ def simulate(plant: Plant, stim: StimulationParams, command: CommandSource, *, d
     check_step_counts(control_period_steps=control_period_steps, record_every=record_every)
   h = plant.timestep_s
   n_steps = steps_for(duration_s, h)
+  if budget_s is None:
+    budget_s = command.budget_s if isinstance(command, ClosedLoop) else 0.0
   pipe = make_pipeline(plant.params, stim, sensor, timestep_s=h, n_steps=n_steps,
-                       control_period_steps=control_period_steps, seed=seed)
+                       control_period_steps=control_period_steps, seed=seed,
+                       budget_s=budget_s)
   if isinstance(solver, Adaptive):
     if not sensor.ideal:
       raise InputError("sensor.kind", sensor.kind.value, "ideal with the Adaptive solver (it "
