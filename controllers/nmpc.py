@@ -10,6 +10,14 @@ the NMPC of FES control (Cocofest's NMPC: Benoussaad et al., Cocofest, and Moham
 Fraisse & Guiraud 2012, Robotica 30:1; direct multiple shooting as Bock & Plitt 1984), here on
 the twin's own equations.
 
+Scheme (``ctrl.scheme``): by default the real-time iteration (Diehl, Bock & Schloeder 2005):
+one Gauss-Newton step per pulse from the shifted plan, the states condensed away and the QP of
+the currents solved by DAQP (:class:`fesmj.optimal.rti.GaussNewtonStep`), damped by
+``rti_damping``; the plan converges over the pulses as the problem moves. ``ipopt``: IPOPT's
+``max_iterations`` on the multiple-shooting problem from the same warm start, the first
+release's scheme, which takes most of the 33 ms pulse period on this machine. The real-time
+iteration's step and the fallback below are all it computes: a few milliseconds a pulse.
+
 Estimation: the twin observer of ``implicit_smc`` (:class:`controllers.twin_predictor.
 TwinPredictor`: the exact twin, not the smoothed prediction model, driven by the commands sent
 as the loop delivers them and corrected by the measured angle's residual, gains
@@ -37,7 +45,8 @@ time: the run's ``computation_*`` metrics compare it with the budget
 whole control period) and ``fallback_solves``.
 
 Tuning [choice], by hand on the clinical gait (twin backend; RMS error from the end of the
-first stride; goniometer noise seed 0 unless said), one change at a time from the first
+first stride; goniometer noise seed 0 unless said), one change at a time, with IPOPT (the
+real-time iteration kept every setting and chose its damping, ``rti_damping``), from the first
 release's settings (0.6 s horizon, RK4 substeps of 10 ms, 20 IPOPT iterations, effort weight
 1e-5 deg^2/mA^2, the smoothed model's own rollout as the estimate, corrected in the angle):
 
@@ -71,6 +80,7 @@ May use: :mod:`controllers.base`, :mod:`fesmj.errors`, :mod:`fesmj.records`,
 from __future__ import annotations
 
 import dataclasses
+import enum
 import math
 import time
 
@@ -82,6 +92,7 @@ from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
 from fesmj.optimal import (
+  GaussNewtonStep,
   LoopTiming,
   MuscleDrive,
   Segment,
@@ -90,7 +101,7 @@ from fesmj.optimal import (
   loop_segments,
   pulse_driven_timing,
 )
-from fesmj.records import documented, quantity, validate_fields
+from fesmj.records import documented, enum_quantity, quantity, validate_fields
 from fesmj.sensors import latency_steps
 from fesmj.stimulator import (
   STIM_MAX_CHARGE_PER_PHASE_UC,
@@ -119,6 +130,13 @@ MIN_PERIOD_S = 1e-3
 FALLBACK_MARGIN = 1e-9
 
 
+class NMPCScheme(enum.Enum):
+  """How the NMPC solves each pulse's problem (:attr:`NMPCParams.scheme`)."""
+
+  RTI = "rti"
+  IPOPT = "ipopt"
+
+
 @documented
 @dataclasses.dataclass(frozen=True)
 class NMPCParams(ObserverParams):
@@ -143,8 +161,23 @@ class NMPCParams(ObserverParams):
              "(module docstring, tuning)")
   max_iterations: float = quantity(
       5, "-", lo=1.0, whole=True,
-      source="[choice] IPOPT iterations per solve from the warm start: the real-time budget "
-             "(3 lost the gait, 20 did no better than 5; module docstring, tuning)")
+      source="[choice] IPOPT iterations per solve from the warm start (scheme ipopt): the "
+             "real-time budget (3 lost the gait, 20 did no better than 5; module docstring, "
+             "tuning)")
+  scheme: NMPCScheme = enum_quantity(
+      NMPCScheme.RTI,
+      "[choice] how each pulse's problem is solved: 'rti', the real-time iteration (one "
+      "condensed Gauss-Newton step from the shifted plan, its QP by DAQP: "
+      "fesmj.optimal.rti; Diehl, Bock & Schloeder 2005), within a third of the 30 Hz pulse "
+      "period; 'ipopt', IPOPT's iterations on the multiple-shooting problem "
+      "(max_iterations), which take most of the period (module docstring, real time)")
+  rti_damping: float = quantity(
+      1.0, "deg^2", lo=0.0,
+      source="[choice] the real-time iteration's Levenberg-Marquardt damping, per (current / "
+             "ceiling)^2: keeps a full Gauss-Newton step where its linearisation holds. On the "
+             "clinical gait (twin backend): 1e-3 left the joint range, 0.1 tracked at 0.67 deg "
+             "with 52 warm starts kept, 0.3 at 0.41 deg (20 kept), 1 at 0.42 deg (2 kept), 3 "
+             "at 0.45 deg, 10 at 0.51 deg, 100 at 0.97 deg; 1, with margin on both sides")
 
   def __post_init__(self):
     validate_fields(self)
@@ -254,6 +287,8 @@ class NMPC(Controller):
         period_s=np.full(self._n_commands, period_s),
         ipopt_options=dict(warm_start_init_point="yes", mu_init=1e-4, tol=1e-6,
                            acceptable_tol=1e-4, acceptable_iter=2))
+    self.rti = (GaussNewtonStep(self.problem, params.rti_damping)
+                if params.scheme is NMPCScheme.RTI else None)
 
   def _reset(self) -> None:
     self.predictor.reset()
@@ -281,9 +316,12 @@ class NMPC(Controller):
     guess = np.clip(np.vstack([self._sent, ahead]), 0.0, self._ceiling)
     ref = np.array([math.degrees(self.reference(time_s + t)[0])
                     for t in self.problem.node_time_s])
-    solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
-    self.unconverged += not solution.success
-    plan = solution.currents_ma.copy()
+    if self.rti is not None:  # one Gauss-Newton step from the shifted plan
+      plan = self.rti.step(x, guess, ref)
+    else:
+      solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
+      self.unconverged += not solution.success
+      plan = solution.currents_ma.copy()
     # Keep the warm start where the solve predicts worse, or nothing finite (module docstring);
     # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
     # two objectives within round-off of each other keep the solve, whatever their last bits.
@@ -291,7 +329,7 @@ class NMPC(Controller):
     if not solved <= kept + FALLBACK_MARGIN * abs(kept):
       plan = guess
       self.fallbacks += 1
-    else:
+    elif self.rti is None:
       self._multipliers = self.problem.last_multipliers
     i_q, i_h = (deliverable(float(v), self._ceiling, self._grid)[0] for v in plan[self._past])
     plan[self._past] = (i_q, i_h)
@@ -304,11 +342,13 @@ class NMPC(Controller):
                               pulse_width_us=self.stim.pulse_width_us)
 
   def metrics(self) -> dict:
-    """The real-time figures of the run: each solve's wall time against the period, the
-    solves IPOPT did not converge in its iterations and those whose plan was not kept."""
+    """The real-time figures of the run: the scheme, each solve's wall time against the period,
+    the solves IPOPT did not converge in its iterations (None for the real-time iteration,
+    one step by design) and those whose plan was not kept."""
     t = np.array(self.solve_times_s)
-    return dict(solve_time_max_s=float(t.max()) if len(t) else 0.0,
+    return dict(nmpc_scheme=self.params.scheme.value,
+                solve_time_max_s=float(t.max()) if len(t) else 0.0,
                 solve_time_median_s=float(np.median(t)) if len(t) else 0.0,
                 missed_deadlines=int(np.sum(t > self.period_s)), solves=int(len(t)),
-                unconverged_solves=int(self.unconverged), fallback_solves=int(self.fallbacks),
-                control_period_s=self.period_s)
+                unconverged_solves=None if self.rti is not None else int(self.unconverged),
+                fallback_solves=int(self.fallbacks), control_period_s=self.period_s)

@@ -22,12 +22,13 @@ class Constant:
 
 
 def _nmpc(ref_deg, **over):
-  # Known answers are the law's optimum: solved to convergence (not the run default's 5
-  # iterations), with an effort weight that makes the rest's answer "no current" clear.
+  # Known answers are the law's optimum: solved to convergence by IPOPT (not the run default's
+  # real-time iteration), with an effort weight that makes the rest's answer "no current"
+  # clear.
   config = RunConfig.parse({}, preset="paper", controller="hosm", scenario="steps")
   plant = config.load_plant().params
   settings = {"period_s": "0.02", "horizon_s": "0.2", "step_s": "0.02", "max_iterations": "50",
-              "effort_weight": "1e-5", **over}
+              "effort_weight": "1e-5", "scheme": "ipopt", **over}
   return controllers.make_controller("nmpc", settings, stim=config.stimulation,
                                      reference=Constant(ref_deg), plant=plant)
 

@@ -1,0 +1,112 @@
+"""The NMPC's real-time iteration (issue 25, item 3; fesmj.optimal.rti): the linearisation
+is the rollout's own derivative, the QP's answer satisfies its optimality conditions and equals
+another solver's, and iterated on one problem the step reaches IPOPT's optimum."""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fesmj.config import RunConfig
+from fesmj.optimal.rti import GaussNewtonStep
+from fesmj.tracking import prepare_run
+
+
+@pytest.fixture(scope="module")
+def gait_nmpc():
+  """The clinical gait's NMPC (physio knee), a state and reference of mid-stride, and a plan:
+  distinct currents per command, inside the recruitment's slope."""
+  cfg = RunConfig.parse({}, preset=None, controller="nmpc", scenario="gait", profile="clinical")
+  prepared = prepare_run(cfg)
+  ctrl = prepared.controller
+  x = np.zeros(12)
+  x[4], x[5] = math.radians(63.0), -0.7
+  ref = np.array([math.degrees(prepared.scenario.reference(3.1 + t)[0])
+                  for t in ctrl.problem.node_time_s])
+  n = ctrl.problem.n_commands
+  plan = np.column_stack([np.linspace(31.0, 47.0, n), np.linspace(44.0, 29.0, n)])
+  return ctrl, x, ref, plan
+
+
+def test_the_linearisation_is_the_rollouts_derivative(gait_nmpc):
+  ctrl, x, ref, plan = gait_nmpc
+  p = ctrl.problem
+  step = GaussNewtonStep(p, 1.0)
+  theta0, jac = step._linearise(x, plan.T)
+  jac = np.asarray(jac)
+  for column, (c, i) in ((0, (p.decided[0], 0)), (7, (p.decided[3], 1)),
+                         (2 * len(p.decided) - 2, (p.decided[-1], 0))):
+    delta = 1e-4  # mA; central differences of the rollout (deg)
+    up, down = plan.copy(), plan.copy()
+    up[c, i] += delta
+    down[c, i] -= delta
+    fd = (np.asarray(step._linearise(x, up.T)[0]) - np.asarray(step._linearise(x, down.T)[0]))
+    fd = fd.ravel() / (2 * delta)
+    assert np.abs(fd).max() > 1e-6  # the current moves the knee (the last one, barely)
+    np.testing.assert_allclose(jac[:, column], fd, rtol=1e-5, atol=1e-8)
+  # Theta0 is the single-shooting rollout's angle, in degrees.
+  _, theta, _ = p._single_shooting()(x, plan.T, ref)
+  np.testing.assert_allclose(np.asarray(theta0).ravel(), np.degrees(np.asarray(theta).ravel()),
+                             rtol=1e-14)
+
+
+def test_the_qp_answer_meets_its_optimality_conditions_and_another_solvers(gait_nmpc):
+  ctrl, x, ref, plan = gait_nmpc
+  step = GaussNewtonStep(ctrl.problem, 0.37)
+  hessian, gradient, lower, upper, z0 = step.qp(x, plan, ref)
+  np.testing.assert_allclose(hessian, hessian.T, rtol=0, atol=1e-12)
+  assert np.linalg.eigvalsh(hessian).min() >= 2 * 0.37 * (1 - 1e-9)  # the damping's floor
+  out = step.step(x, plan, ref)
+  d = out[ctrl.problem.decided].ravel() / ctrl.problem.ceiling_ma - z0
+  # Box QP optimality: the gradient H d + g is >= 0 at a lower bound, <= 0 at an upper one,
+  # 0 between.
+  r = hessian @ d + gradient
+  at_lower, at_upper = np.isclose(d, lower, atol=1e-9), np.isclose(d, upper, atol=1e-9)
+  free = ~(at_lower | at_upper)
+  assert free.any() and (at_lower | at_upper).any()  # both kinds of bound occur here
+  scale = np.abs(gradient).max()
+  assert np.all(np.abs(r[free]) <= 1e-8 * scale)
+  assert np.all(r[at_lower] >= -1e-8 * scale) and np.all(r[at_upper] <= 1e-8 * scale)
+  # qpOASES, the active-set solver acados pairs with full condensing, finds the same step.
+  n = len(d)
+  qpoases = ca.conic("q", "qpoases", {"h": ca.Sparsity.dense(n, n), "a": ca.Sparsity(0, n)},
+                     {"printLevel": "none"})
+  other = np.asarray(qpoases(h=hessian, g=gradient, lbx=lower, ubx=upper)["x"]).ravel()
+  assert qpoases.stats()["success"]
+  np.testing.assert_allclose(d, other, atol=1e-9)
+  # The fixed commands are kept, and no current leaves [0, ceiling].
+  np.testing.assert_array_equal(out[:ctrl.problem.n_fixed], plan[:ctrl.problem.n_fixed])
+  assert out.min() >= 0.0 and out.max() <= ctrl.problem.ceiling_ma
+
+
+def test_iterated_on_one_problem_the_step_does_as_well_as_ipopts_iterations(gait_nmpc):
+  # The real-time iteration converges over the pulses as the problem moves; held still, its
+  # damped steps decrease the objective monotonically: measured 745 -> 396 deg^2 in 8 steps,
+  # 0.64 of what IPOPT's 5 iterations (the ipopt scheme's) reach from the same start.
+  ctrl, x, ref, _ = gait_nmpc
+  p = ctrl.problem
+  guess = np.full((p.n_commands, 2), ctrl._guess_ma)
+  step = GaussNewtonStep(p, 100.0)
+  plan = guess
+  objectives = [p.objective(x, plan, ref)]
+  for _ in range(8):
+    plan = step.step(x, plan, ref)
+    objectives.append(p.objective(x, plan, ref))
+  assert all(b <= a * (1 + 1e-9) for a, b in zip(objectives, objectives[1:]))  # monotone
+  ipopt = p.objective(x, p.solve(x, ref, guess).currents_ma, ref)
+  assert objectives[-1] <= ipopt and objectives[-1] < 0.6 * objectives[0]
+
+
+def test_the_nmpc_takes_one_step_per_pulse_and_reports_its_scheme():
+  from fesmj.tracking import run_tracking
+  m = run_tracking("gait", controller="nmpc", profile="clinical", backend="analytic",
+                   duration_s=1.0).metrics
+  assert m["nmpc_scheme"] == "rti" and m["unconverged_solves"] is None
+  assert m["solves"] == m["computation_samples"] == 30
+  ipopt = run_tracking("gait", controller="nmpc", profile="clinical", backend="analytic",
+                       duration_s=1.0, overrides={"ctrl.scheme": "ipopt"}).metrics
+  assert ipopt["nmpc_scheme"] == "ipopt" and ipopt["unconverged_solves"] >= 0
+  assert ipopt["rms_error_deg"] != m["rms_error_deg"]
