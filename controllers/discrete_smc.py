@@ -75,7 +75,10 @@ class ImplicitSMCParams(ConvergenceGains, ObserverParams):
       source="[choice] how long after the command reaches the muscle sigma is evaluated, a "
              "little over one 30 Hz pulse period: of 0.03-0.1 s on the clinical steps and gait "
              "(paper and physio knee; module docstring), the one that settles every reachable "
-             "step and follows the gait best")
+             "step and follows the gait best. Tried again with the 10 ms budget in the loop "
+             "(twin backend; physio gait RMS, physio and paper steps' worst hold): 0.03 s 1.98, "
+             "4.59, -; 0.04 s 1.42, 4.63, 0.14 deg; 0.05 s 1.23, 4.62, 0.61 deg; 0.07 s 1.55, "
+             "4.63 deg: kept, for the paper knee's holds")
   bisection_steps: int = quantity(
       10, "-", lo=1, hi=40,
       source="[choice] bisection steps of the root: 2^-10 of the control range is 0.16 mA at "

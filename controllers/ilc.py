@@ -62,7 +62,10 @@ class ILCParams(ImplicitSMCParams):
 
   learning_gain: float = quantity(
       0.6, "-", lo=0.0, hi=2.0,
-      source="[choice] gamma of the P-type update (module docstring, tuning)")
+      source="[choice] gamma of the P-type update (module docstring, tuning). Tried again "
+             "with the 10 ms budget in the loop (clinical gait, twin backend): 0.4 1.01 deg, "
+             "0.6 0.85, 0.8 0.83, 1.0 0.79: kept, the margin below the largest gain that helps "
+             "as before")
   learning_lead_s: float = quantity(
       0.1, "s", lo=0.0, hi=1.0,
       source="[choice] delta, the phase lead of the update: about the closed loop's lag "

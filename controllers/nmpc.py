@@ -128,6 +128,11 @@ MIN_PERIOD_S = 1e-3
 #: round-off (about 1e-15 relative) and far below the differences that matter (the 1.9 deg
 #: stride a bad solve cost came from an objective several times the warm start's).
 FALLBACK_MARGIN = 1e-9
+#: The real-time iteration's dampings, as factors of ``rti_damping``, tried in turn on one
+#: linearisation until a step predicts no worse than the warm start [choice]: the
+#: Levenberg-Marquardt rule (a rejected step is retried with ten times the damping, Marquardt
+#: 1963), at most twice: each retry costs one small QP and one rollout (under a millisecond).
+RTI_RETRY_DAMPING = (1.0, 10.0, 100.0)
 
 
 class NMPCScheme(enum.Enum):
@@ -175,9 +180,11 @@ class NMPCParams(ObserverParams):
       1.0, "deg^2", lo=0.0,
       source="[choice] the real-time iteration's Levenberg-Marquardt damping, per (current / "
              "ceiling)^2: keeps a full Gauss-Newton step where its linearisation holds. On the "
-             "clinical gait (twin backend): 1e-3 left the joint range, 0.1 tracked at 0.67 deg "
-             "with 52 warm starts kept, 0.3 at 0.41 deg (20 kept), 1 at 0.42 deg (2 kept), 3 "
-             "at 0.45 deg, 10 at 0.51 deg, 100 at 0.97 deg; 1, with margin on both sides")
+             "clinical gait and steps (twin backend, with the retries of RTI_RETRY_DAMPING), RMS "
+             "deg and warm starts kept: 0.01: 0.43 (27) and 13.6 (195); 0.1: 0.43 and 5.0 (28); "
+             "0.3: 0.44 and 5.1 (15); 1: 0.42 and 3.86; 3: 0.45 and 3.78; 10: 0.51 and 3.76. "
+             "Without the retries, 1e-3 left the joint range on the gait. 1: the gait's best, "
+             "a decade from where the steps degrade")
 
   def __post_init__(self):
     validate_fields(self)
@@ -316,21 +323,30 @@ class NMPC(Controller):
     guess = np.clip(np.vstack([self._sent, ahead]), 0.0, self._ceiling)
     ref = np.array([math.degrees(self.reference(time_s + t)[0])
                     for t in self.problem.node_time_s])
-    if self.rti is not None:  # one Gauss-Newton step from the shifted plan
-      plan = self.rti.step(x, guess, ref)
+    # Keep the warm start where the step predicts worse, or nothing finite (module docstring);
+    # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
+    # two objectives within round-off of each other keep the step, whatever their last bits.
+    kept = self.problem.objective(x, guess, ref)
+
+    def better(candidate) -> bool:
+      solved = self.problem.objective(x, candidate, ref)
+      return solved <= kept + FALLBACK_MARGIN * abs(kept)
+    if self.rti is not None:
+      # One Gauss-Newton step from the shifted plan; a step predicted worse is taken again
+      # with more damping (Levenberg-Marquardt: RTI_RETRY_DAMPING), on the same linearisation.
+      plan = next((p for p in self.rti.steps(x, guess, ref, RTI_RETRY_DAMPING) if better(p)),
+                  None)
     else:
       solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
       self.unconverged += not solution.success
       plan = solution.currents_ma.copy()
-    # Keep the warm start where the solve predicts worse, or nothing finite (module docstring);
-    # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
-    # two objectives within round-off of each other keep the solve, whatever their last bits.
-    solved, kept = self.problem.objective(x, plan, ref), self.problem.objective(x, guess, ref)
-    if not solved <= kept + FALLBACK_MARGIN * abs(kept):
+      if not better(plan):
+        plan = None
+      else:
+        self._multipliers = self.problem.last_multipliers
+    if plan is None:
       plan = guess
       self.fallbacks += 1
-    elif self.rti is None:
-      self._multipliers = self.problem.last_multipliers
     i_q, i_h = (deliverable(float(v), self._ceiling, self._grid)[0] for v in plan[self._past])
     plan[self._past] = (i_q, i_h)
     self.predictor.send(time_s, i_q, i_h)

@@ -205,3 +205,37 @@ def test_env_budget_delays_the_delivered_actions_by_its_steps():
   with pytest.raises(InputError) as err:
     gymnasium.make(fesmj.envs.ENV_ID, profile="clinical", budget_s=0.05)
   assert err.value.field == "budget_s"
+
+
+def test_a_slow_machine_changes_the_measured_times_and_nothing_simulated(monkeypatch):
+  # The clinical gait's default (nmpc) with every clock reading the controller takes 0.2 s
+  # later than the last one, as under a heavy load: its measured computation exceeds the
+  # whole pulse period, and every simulated result is the quiet run's, bit for bit.
+  import time as time_module
+
+  import controllers.nmpc
+  import fesmj.loop.closed_loop
+
+  def run():
+    return run_tracking("gait", controller="nmpc", profile="clinical", backend="analytic",
+                        duration_s=0.8)
+  quiet = run()
+
+  class SlowClock:
+    now = 0.0
+
+    @classmethod
+    def perf_counter(cls):
+      cls.now += 0.2
+      return cls.now
+  for module in (controllers.nmpc, fesmj.loop.closed_loop):
+    monkeypatch.setattr(module, "time", SlowClock)
+  loaded = run()
+  monkeypatch.setattr(controllers.nmpc, "time", time_module)
+  assert loaded.metrics["computation_median_s"] >= 0.2 > 1 / 30
+  assert loaded.metrics["over_budget_samples"] == loaded.metrics["computation_samples"] == 24
+  for field in ("angle_rad", "force_n", "current_ma", "angle_measured_rad"):
+    np.testing.assert_array_equal(getattr(quiet.sim, field), getattr(loaded.sim, field))
+  simulated = {k for k in quiet.metrics if k not in MEASURED_METRICS and k != "wall_s"
+               and not k.startswith("solve_time") and k != "missed_deadlines"}
+  assert {k: quiet.metrics[k] for k in simulated} == {k: loaded.metrics[k] for k in simulated}

@@ -199,9 +199,9 @@ def test_the_warm_start_is_kept_only_when_a_solve_is_worse_beyond_round_off(wors
   calls = []
 
   def solve_slightly_worse(x, currents, ref):
-    # The solve's objective (asked first), then the warm start's: 2.5 deg^2 and that much less.
+    # The warm start's objective (asked first), then the solve's: 2.5 deg^2 and that much more.
     calls.append(currents)
-    return 2.5 * (1.0 + worse_by) if len(calls) % 2 == 1 else 2.5
+    return 2.5 if len(calls) % 2 == 1 else 2.5 * (1.0 + worse_by)
 
   ctrl.problem.objective = solve_slightly_worse
   ctrl(0.02, math.pi / 2, 0.0, math.radians(110.0), 0.0)

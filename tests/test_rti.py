@@ -110,3 +110,21 @@ def test_the_nmpc_takes_one_step_per_pulse_and_reports_its_scheme():
                        duration_s=1.0, overrides={"ctrl.scheme": "ipopt"}).metrics
   assert ipopt["nmpc_scheme"] == "ipopt" and ipopt["unconverged_solves"] >= 0
   assert ipopt["rms_error_deg"] != m["rms_error_deg"]
+
+
+def test_a_retried_step_is_damped_more_on_the_same_linearisation(gait_nmpc):
+  # The Levenberg-Marquardt retry: each factor's step is shorter than the last, and the first
+  # is the step at the damping itself.
+  ctrl, x, ref, plan = gait_nmpc
+  step = GaussNewtonStep(ctrl.problem, 0.53)
+  plans = list(step.steps(x, plan, ref, (1.0, 10.0, 100.0)))
+  np.testing.assert_array_equal(plans[0], step.step(x, plan, ref))
+  lengths = [np.linalg.norm(p - plan) for p in plans]
+  assert lengths[0] > lengths[1] > lengths[2] > 0.0
+  # Each is the QP's answer at its damping (the same linearisation).
+  for factor, p in zip((1.0, 10.0, 100.0), plans):
+    hessian, gradient, lower, upper, z0 = step.qp(x, plan, ref, damping=0.53 * factor)
+    d = p[ctrl.problem.decided].ravel() / ctrl.problem.ceiling_ma - z0
+    free = (d > lower + 1e-9) & (d < upper - 1e-9)
+    r = hessian @ d + gradient
+    assert np.all(np.abs(r[free]) <= 1e-8 * np.abs(gradient).max())

@@ -80,10 +80,16 @@ class GaussNewtonStep:
                                            "a": ca.Sparsity(0, self.n)},
                         {"error_on_fail": False})
 
-  def qp(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray):
+  def qp(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
+         damping: float | None = None):
     """The step's QP in the scaled currents z = I / I_ceiling (module docstring): (Hessian
     (n, n), gradient (n,), lower and upper bounds of the step (n,), z0 (n,)), n = 2 n_decided,
-    order (I_q, I_h) of each decided command in turn."""
+    order (I_q, I_h) of each decided command in turn; ``damping`` None: the step's own."""
+    hessian, gradient, lower, upper, z0 = self._undamped(x0, currents_ma, reference_deg)
+    mu = self.damping if damping is None else float(damping)
+    return hessian + 2.0 * mu * np.eye(self.n), gradient, lower, upper, z0
+
+  def _undamped(self, x0, currents_ma, reference_deg):
     p = self.problem
     u0 = np.asarray(currents_ma, float)
     theta, jac = self._linearise(np.asarray(x0, float), u0.T)
@@ -93,23 +99,34 @@ class GaussNewtonStep:
     z0 = u0[p.decided].ravel() / ceiling
     e = self.effort_weight * ceiling ** 2
     wg = g_mat * self.weight[:, None]
-    hessian = 2.0 * (g_mat.T @ wg) + 2.0 * (e + self.damping) * np.eye(self.n)
+    hessian = 2.0 * (g_mat.T @ wg) + 2.0 * e * np.eye(self.n)
     gradient = (2.0 * (wg.T @ (theta - np.asarray(reference_deg, float)))
                 + self.charge_gradient * ceiling + 2.0 * e * z0)
     return hessian, gradient, -z0, 1.0 - z0, z0
 
-  def step(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray) -> np.ndarray:
+  def steps(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
+            factors=(1.0,)):
     """The currents (n_commands, 2) mA after one Gauss-Newton step from ``currents_ma`` (the
-    linearisation point, the fixed rows kept) from state ``x0``; a QP DAQP does not solve
-    leaves the linearisation point."""
+    linearisation point, the fixed rows kept) from state ``x0``, for the damping times each of
+    ``factors`` in turn (a generator: one linearisation, one QP per step taken; the
+    Levenberg-Marquardt retry of a rejected step with more damping). A QP DAQP does not solve
+    gives the linearisation point."""
     p = self.problem
-    out = np.asarray(currents_ma, float).copy()
+    start = np.asarray(currents_ma, float).copy()
     if not self.n:
-      return out
-    hessian, gradient, lower, upper, z0 = self.qp(x0, out, reference_deg)
-    sol = self._qp(h=hessian, g=gradient, lbx=lower, ubx=upper)
-    if not self._qp.stats().get("success", False):
-      return out
-    z = np.clip(z0 + np.asarray(sol["x"]).ravel(), 0.0, 1.0)
-    out[p.decided] = z.reshape(-1, 2) * p.ceiling_ma
-    return out
+      yield start
+      return
+    hessian, gradient, lower, upper, z0 = self._undamped(x0, start, reference_deg)
+    eye = np.eye(self.n)
+    for factor in factors:
+      out = start.copy()
+      sol = self._qp(h=hessian + 2.0 * self.damping * factor * eye, g=gradient, lbx=lower,
+                     ubx=upper)
+      if self._qp.stats().get("success", False):
+        z = np.clip(z0 + np.asarray(sol["x"]).ravel(), 0.0, 1.0)
+        out[p.decided] = z.reshape(-1, 2) * p.ceiling_ma
+      yield out
+
+  def step(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray) -> np.ndarray:
+    """:meth:`steps` at the step's own damping."""
+    return next(self.steps(x0, currents_ma, reference_deg))
