@@ -36,7 +36,7 @@ def test_the_linearisation_is_the_rollouts_derivative(gait_nmpc):
   p = ctrl.problem
   step = GaussNewtonStep(p, 1.0)
   theta0, jac = step._linearise(x, plan.T)
-  jac = np.asarray(jac)
+  jac = np.asarray(jac) / p.ceiling_ma  # deg per (I / I_ceiling) -> deg per mA
   for column, (c, i) in ((0, (p.decided[0], 0)), (7, (p.decided[3], 1)),
                          (2 * len(p.decided) - 2, (p.decided[-1], 0))):
     delta = 1e-4  # mA; central differences of the rollout (deg)
@@ -128,3 +128,28 @@ def test_a_retried_step_is_damped_more_on_the_same_linearisation(gait_nmpc):
     free = (d > lower + 1e-9) & (d < upper - 1e-9)
     r = hessian @ d + gradient
     assert np.all(np.abs(r[free]) <= 1e-8 * np.abs(gradient).max())
+
+
+def test_the_qp_built_in_casadi_is_the_plain_numpy_one(gait_nmpc):
+  # The QP is assembled in CasADi's own arithmetic (no BLAS); the plain reference: the
+  # Gauss-Newton formulas of the module docstring in numpy, from the same linearisation.
+  ctrl, x, ref, plan = gait_nmpc
+  p = ctrl.problem
+  step = GaussNewtonStep(p, 0.29)
+  theta, jac = (np.asarray(a) for a in step._linearise(x, plan.T))
+  theta = theta.ravel()
+  w = np.asarray(p.node_weight)
+  charge_weight, effort_weight = p._weights
+  e = effort_weight * p.ceiling_ma ** 2
+  z0 = plan[p.decided].ravel() / p.ceiling_ma
+  per = np.repeat(p.period_s[p.decided], 2)
+  charge = (charge_weight * per * p.drive.pulse_width_us * p.drive.frequency_hz * 1e-6
+            * p.ceiling_ma)
+  hessian = 2 * jac.T @ (w[:, None] * jac) + 2 * (e + 0.29) * np.eye(len(z0))
+  gradient = 2 * jac.T @ (w * (theta - ref)) + charge + 2 * e * z0
+  h, g, lower, upper, z = step.qp(x, plan, ref)
+  np.testing.assert_allclose(h, hessian, rtol=1e-12, atol=1e-12 * np.abs(hessian).max())
+  np.testing.assert_allclose(g, gradient, rtol=1e-12, atol=1e-12 * np.abs(gradient).max())
+  np.testing.assert_array_equal(z, z0)
+  np.testing.assert_array_equal(lower, -z0)
+  np.testing.assert_array_equal(upper, 1.0 - z0)

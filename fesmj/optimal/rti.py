@@ -58,24 +58,35 @@ class GaussNewtonStep:
   (deg^2 per (current / ceiling)^2, the mu of the QP)."""
 
   def __init__(self, problem: ShootingProblem, damping: float):
-    p = problem
-    self.problem, self.damping = p, float(damping)
+    p = self.problem = problem
+    self.damping = float(damping)
     n_nodes, n_dec = len(p.node_time_s), len(p.decided)
+    self.n = 2 * n_dec
     x0 = ca.SX.sym("x0", N_STATE)
     cur = ca.SX.sym("I", 2, p.n_commands)
+    ref = ca.SX.sym("ref", n_nodes)
     _, theta, _ = p._single_shooting()(x0, cur, ca.SX.zeros(n_nodes))
     decided = ca.vec(cur[:, p.decided]) if n_dec else ca.SX(0, 1)
-    # Theta (deg) and its Jacobian over the decided currents (deg per mA), column order
-    # (I_q, I_h) of each decided command in turn.
-    self._linearise = ca.Function("rti_linearise", [x0, cur],
-                                  [theta * _DEG, ca.jacobian(theta * _DEG, decided)])
-    charge_weight, self.effort_weight = p._weights
+    ceiling = p.ceiling_ma
+    # Theta (deg) and its Jacobian over the decided currents scaled by the ceiling (deg per
+    # (I / I_ceiling)), column order (I_q, I_h) of each decided command in turn.
+    theta_deg = theta * _DEG
+    jac = ca.jacobian(theta_deg, decided) * ceiling
+    charge_weight, effort_weight = p._weights
     d = p.drive
     per = np.repeat(p.period_s[p.decided], 2) if n_dec else np.zeros(0)
-    #: The charge term's gradient per decided current (deg^2 / mA), order as ``decided``.
-    self.charge_gradient = charge_weight * per * d.pulse_width_us * d.frequency_hz * 1e-6
-    self.weight = np.asarray(p.node_weight, float)
-    self.n = 2 * n_dec
+    # The charge term's gradient per decided current (deg^2 per I / I_ceiling).
+    charge = charge_weight * per * d.pulse_width_us * d.frequency_hz * 1e-6 * ceiling
+    e = effort_weight * ceiling ** 2
+    z0 = decided / ceiling
+    weighted = jac * ca.repmat(ca.DM(np.asarray(p.node_weight, float)), 1, self.n)
+    # The undamped QP, built in CasADi's own arithmetic (no BLAS: the same bits under every
+    # OpenBLAS kernel, as the rest of the NMPC's path).
+    hessian = 2.0 * ca.mtimes(jac.T, weighted) + 2.0 * e * ca.SX.eye(self.n)
+    gradient = (2.0 * ca.mtimes(weighted.T, theta_deg - ref) + ca.DM(charge)
+                + 2.0 * e * z0)
+    self._linearise = ca.Function("rti_linearise", [x0, cur], [theta_deg, jac])
+    self._qp_parts = ca.Function("rti_qp_parts", [x0, cur, ref], [hessian, gradient, z0])
     self._qp = ca.conic("rti_qp", "daqp", {"h": ca.Sparsity.dense(self.n, self.n),
                                            "a": ca.Sparsity(0, self.n)},
                         {"error_on_fail": False})
@@ -90,19 +101,11 @@ class GaussNewtonStep:
     return hessian + 2.0 * mu * np.eye(self.n), gradient, lower, upper, z0
 
   def _undamped(self, x0, currents_ma, reference_deg):
-    p = self.problem
-    u0 = np.asarray(currents_ma, float)
-    theta, jac = self._linearise(np.asarray(x0, float), u0.T)
-    theta = np.asarray(theta).ravel()
-    ceiling = p.ceiling_ma
-    g_mat = np.asarray(jac) * ceiling  # deg per (current / ceiling)
-    z0 = u0[p.decided].ravel() / ceiling
-    e = self.effort_weight * ceiling ** 2
-    wg = g_mat * self.weight[:, None]
-    hessian = 2.0 * (g_mat.T @ wg) + 2.0 * e * np.eye(self.n)
-    gradient = (2.0 * (wg.T @ (theta - np.asarray(reference_deg, float)))
-                + self.charge_gradient * ceiling + 2.0 * e * z0)
-    return hessian, gradient, -z0, 1.0 - z0, z0
+    hessian, gradient, z0 = self._qp_parts(np.asarray(x0, float),
+                                           np.asarray(currents_ma, float).T,
+                                           np.asarray(reference_deg, float))
+    z0 = np.asarray(z0).ravel()
+    return np.asarray(hessian), np.asarray(gradient).ravel(), -z0, 1.0 - z0, z0
 
   def steps(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
             factors=(1.0,)):
