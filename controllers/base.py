@@ -237,6 +237,10 @@ class Controller(abc.ABC):
   #: where :attr:`default_budget_s` comes from (``fesmj list``, docs/controllers.md).
   default_budget_source: str = ("[choice] 0 s: a few arithmetic operations per sample, "
                                 "within the physics step it was sampled in")
+  #: the wall time (s) of the last call from the measurement to the command, where the law
+  #: does part of its work after sending the command (the NMPC prepares its next step then);
+  #: None: the whole call. The loop's computation figures, which the budget bounds, time this.
+  last_feedback_s: float | None = None
   #: whether the law's u goes through the co-contraction allocation (``ctrl.xi_q`` ...);
   #: False for a law that sets both currents itself.
   uses_allocation: bool = True

@@ -13,7 +13,12 @@ the twin's own equations.
 Scheme (``ctrl.scheme``): by default the real-time iteration (Diehl, Bock & Schloeder 2005):
 one Gauss-Newton step per pulse from the shifted plan, the states condensed away and the QP of
 the currents solved by DAQP (:class:`fesmj.optimal.rti.GaussNewtonStep`), damped by
-``rti_damping``; the plan converges over the pulses as the problem moves. ``ipopt``: IPOPT's
+``rti_damping``; the plan converges over the pulses as the problem moves. The step is split as
+the scheme is: after sending a command the NMPC prepares the next pulse's step, linearised at
+the twin observer's state predicted for that pulse; at the pulse it only corrects the prepared
+QP for the measured state and solves it (its ``last_feedback_s``, what the computation budget
+bounds, is that feedback phase; the whole call, preparation included, fits the period).
+``ipopt``: IPOPT's
 ``max_iterations`` on the multiple-shooting problem from the same warm start, the first
 release's scheme, which takes most of the 33 ms pulse period on this machine. The real-time
 iteration's step and the fallback below are all it computes: a few milliseconds a pulse.
@@ -270,6 +275,7 @@ class NMPC(Controller):
     segments = [s for s in segments if s.start < ahead * period_steps]
     self._past = past
     self._n_commands = past + ahead
+    self._on_pulses = device
     ceiling = min(stim.max_current_ma, STIM_MAX_CHARGE_PER_PHASE_UC * 1e3 / stim.pulse_width_us)
     self._grid = 0.0
     if device:
@@ -302,27 +308,56 @@ class NMPC(Controller):
     self._sent = np.zeros((self._past, 2))  # the last commands, oldest first
     self._plan = np.full((self._n_commands, 2), self._guess_ma)
     self._multipliers = None
-    self.solve_times_s: list[float] = []
+    self.solve_times_s: list[float] = []  # each pulse's whole call (both phases)
+    self._prepared = None  # (time s, guess, reference, GaussNewtonStep.prepare's) of the next
     self.unconverged = 0
     self.fallbacks = 0
 
   def _control(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
     raise NotImplementedError  # __call__ allocates both currents itself
 
+  def _guess(self) -> np.ndarray:
+    """The shifted plan, each coming current at least at the recruitment threshold: the last
+    commands of a horizon barely act and fall to 0, where the flat recruitment would hold them
+    (and, shifted, every later solve) with no gradient."""
+    ahead = np.maximum(np.vstack([self._plan[self._past + 1:], self._plan[-1:]]),
+                       self._threshold_ma)
+    return np.clip(np.vstack([self._sent, ahead]), 0.0, self._ceiling)
+
+  def _next_sample_s(self, time_s: float) -> float:
+    """The next control instant after ``time_s`` (s) on the loop's grid of MODEL_STEP_S steps:
+    a device's next pulse onset (:func:`fesmj.loop.delivery.pulse_onset`'s rule), else one
+    period on."""
+    h = MODEL_STEP_S
+    n = int(round(time_s / h))
+    if not self._on_pulses:
+      return (n + int(round(self.period_s / h))) * h
+    f = self.stim.frequency_hz
+    k = math.floor(n * h * f + 1e-9)
+    m = max(n + 1, int(math.ceil((k + 1 - 1e-9) / (h * f))) - 1)
+    while math.floor(m * h * f + 1e-9) <= k:
+      m += 1
+    return m * h
+
+  def _reference_deg(self, time_s: float) -> np.ndarray:
+    return np.array([math.degrees(self.reference(time_s + t)[0])
+                     for t in self.problem.node_time_s])
+
   def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
-    # The time a pulse's command takes is all of this call: observer, solve, fallback check.
+    # The feedback phase, from the measurement to the command: the observer, the step (with
+    # the real-time iteration, prepared at the end of the last call) and the fallback check.
     started = time.perf_counter()
     # The solve's initial state: the twin observer's (module docstring, estimation).
     self.predictor.observe(time_s, angle_rad, velocity_rad_s)
     x = self.predictor.x.copy()
-    # The shifted plan, each coming current at least at the recruitment threshold: the last
-    # commands of a horizon barely act and fall to 0, where the flat recruitment would hold
-    # them (and, shifted, every later solve) with no gradient.
-    ahead = np.maximum(np.vstack([self._plan[self._past + 1:], self._plan[-1:]]),
-                       self._threshold_ma)
-    guess = np.clip(np.vstack([self._sent, ahead]), 0.0, self._ceiling)
-    ref = np.array([math.degrees(self.reference(time_s + t)[0])
-                    for t in self.problem.node_time_s])
+    prepared = self._prepared
+    self._prepared = None
+    ref = self._reference_deg(time_s)
+    if prepared is not None and abs(prepared[0] - time_s) <= 0.5 * MODEL_STEP_S:
+      _, guess, step = prepared
+    else:  # the first pulse, or one off the grid: prepared here, at the measured state
+      guess = self._guess()
+      step = self.rti.prepare(x, guess, ref) if self.rti is not None else None
     # Keep the warm start where the step predicts worse, or nothing finite (module docstring);
     # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
     # two objectives within round-off of each other keep the step, whatever their last bits.
@@ -334,8 +369,8 @@ class NMPC(Controller):
     if self.rti is not None:
       # One Gauss-Newton step from the shifted plan; a step predicted worse is taken again
       # with more damping (Levenberg-Marquardt: RTI_RETRY_DAMPING), on the same linearisation.
-      plan = next((p for p in self.rti.steps(x, guess, ref, RTI_RETRY_DAMPING) if better(p)),
-                  None)
+      plan = next((p for p in self.rti.feedback(step, x, ref, RTI_RETRY_DAMPING)
+                   if better(p)), None)
     else:
       solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
       self.unconverged += not solution.success
@@ -353,6 +388,16 @@ class NMPC(Controller):
     self._plan = plan
     self._sent = np.vstack([self._sent[1:], [[i_q, i_h]]])
     self.signals = ControlSignals(s=math.nan, u=(i_q - i_h) / self.stim.max_current_ma)
+    self.last_feedback_s = time.perf_counter() - started
+    if self.rti is not None:
+      # The preparation phase, after the command is sent and before the next measurement:
+      # the next pulse's step linearised at the twin's state predicted for it (the observer's
+      # advance under the commands sent, before its correction by that measurement).
+      t_next = self._next_sample_s(time_s)
+      x_next, _ = self.predictor.predict(t_next)
+      guess_next = self._guess()
+      self._prepared = (t_next, guess_next,
+                        self.rti.prepare(x_next, guess_next, self._reference_deg(t_next)))
     self.solve_times_s.append(time.perf_counter() - started)
     return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
                               pulse_width_us=self.stim.pulse_width_us)

@@ -254,7 +254,8 @@ def _controller_rows(duration_s: float | None = None) -> dict[str, Any]:
   """Per clinical controller, its computation per pulse on the clinical gait (``fesmj run gait
   --profile clinical --controller NAME``, the analytic twin; ``duration_s`` None: the
   scenario's whole length): the median, 99th percentile and maximum wall time of a pulse's
-  computation against the budget the loop simulates, and how many pulses exceeded it
+  computation (from the measurement to the command) against the budget the loop simulates,
+  how many pulses exceeded it, and the whole call's (a preparation for the next included)
   (:func:`fesmj.loop.closed_loop.computation_metrics`). One run each: the times are a
   distribution over its pulses, measured beside the simulation, which they never change."""
   from fesmj.tracking import run_tracking
@@ -264,7 +265,8 @@ def _controller_rows(duration_s: float | None = None) -> dict[str, Any]:
                      duration_s=duration_s).metrics
     rows[name] = {k: m[k] for k in ("computation_budget_s", "computation_median_s",
                                     "computation_p99_s", "computation_max_s",
-                                    "computation_samples", "over_budget_samples")}
+                                    "computation_samples", "over_budget_samples",
+                                    "computation_whole_p99_s", "computation_whole_max_s")}
   from fesmj.config import RunConfig
   period = 1.0 / RunConfig.parse(profile="clinical").stimulation.frequency_hz
   for row in rows.values():

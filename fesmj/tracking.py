@@ -180,7 +180,8 @@ def record_run(config: RunConfig, prepared: "PreparedRun", source, name: str,
                  preset=config.preset, duration_s=float(t[-1]), **metrics,
                  mujoco_warnings=sim.mujoco_warnings, wall_s=sim.wall_s,
                  **loop_metrics(config, sim),
-                 **computation_metrics(loop.compute_s if is_controller else (), loop.budget_s))
+                 **computation_metrics(loop.compute_s if is_controller else (), loop.budget_s,
+                                      loop.call_s if is_controller else ()))
   if extra_metrics is not None:
     metrics.update(extra_metrics())  # a controller's own figures (the NMPC's solve times)
   return TrackingRun(scenario=scen, controller=name, backend=sim.backend, preset=config.preset,

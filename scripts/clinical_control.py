@@ -116,7 +116,8 @@ def summarise(metrics: dict) -> dict:
               "unconverged_solves", "fallback_solves",
               "control_period_s",  # an NMPC's real-time figures
               "computation_budget_s", "computation_median_s", "computation_p99_s",
-              "computation_max_s", "computation_samples", "over_budget_samples"):
+              "computation_max_s", "computation_samples", "over_budget_samples",
+              "computation_whole_p99_s", "computation_whole_max_s"):
     if key in metrics:
       row[key] = metrics[key]
   if settle:

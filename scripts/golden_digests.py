@@ -87,7 +87,8 @@ ADDED_COLUMNS = ("angle_measured_deg", "velocity_estimated_deg_s", "fitness_q", 
                  "fitness_analytic_h", "calcium_q", "calcium_h")
 ADDED_METRICS = ("profile", "stimulator", "sensor", "seed", "clipped_commands", "pulses",
                  "computation_budget_s", "computation_median_s", "computation_p99_s",
-                 "computation_max_s", "computation_samples", "over_budget_samples")
+                 "computation_max_s", "computation_samples", "over_budget_samples",
+                 "computation_whole_p99_s", "computation_whole_max_s")
 
 
 def _strip_wall(value):

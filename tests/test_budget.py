@@ -232,7 +232,7 @@ def test_a_slow_machine_changes_the_measured_times_and_nothing_simulated(monkeyp
     monkeypatch.setattr(module, "time", SlowClock)
   loaded = run()
   monkeypatch.setattr(controllers.nmpc, "time", time_module)
-  assert loaded.metrics["computation_median_s"] >= 0.2 > 1 / 30
+  assert loaded.metrics["computation_median_s"] >= 0.19 > 1 / 30
   assert loaded.metrics["over_budget_samples"] == loaded.metrics["computation_samples"] == 24
   for field in ("angle_rad", "force_n", "current_ma", "angle_measured_rad"):
     np.testing.assert_array_equal(getattr(quiet.sim, field), getattr(loaded.sim, field))

@@ -153,3 +153,40 @@ def test_the_qp_built_in_casadi_is_the_plain_numpy_one(gait_nmpc):
   np.testing.assert_array_equal(z, z0)
   np.testing.assert_array_equal(lower, -z0)
   np.testing.assert_array_equal(upper, 1.0 - z0)
+
+
+def test_the_feedback_phase_corrects_the_prepared_step_for_the_state_and_the_reference(gait_nmpc):
+  # Prepared at a predicted state and reference, the feedback from the measured ones: exact in
+  # the reference (the gradient is linear in it); in the state, the initial-value embedding of
+  # the real-time iteration: the linearised rollout's change 2 G' W (dTheta/dx0) dx, checked
+  # against central differences of the rollout.
+  ctrl, x, ref, plan = gait_nmpc
+  step = GaussNewtonStep(ctrl.problem, 0.41)
+  other_ref = ref + np.linspace(-3.0, 2.0, len(ref))
+  prepared = step.prepare(x, plan, ref)
+  exact = step.prepare(x, plan, other_ref)
+  moved = (prepared.gradient + prepared.reference_gain @ (other_ref - prepared.reference_deg))
+  np.testing.assert_allclose(moved, exact.gradient, rtol=1e-10,
+                             atol=1e-10 * np.abs(exact.gradient).max())
+  theta0, jac = (np.asarray(a) for a in step._linearise(x, plan.T))
+  w = np.asarray(ctrl.problem.node_weight)
+  for index, size in ((4, math.radians(1.5)), (5, 0.2), (2, 40.0), (0, 500.0)):
+    offset = np.zeros(12)
+    offset[index] = size * 1e-6
+    up = np.asarray(step._linearise(x + offset, plan.T)[0]).ravel()
+    down = np.asarray(step._linearise(x - offset, plan.T)[0]).ravel()
+    expected = 2.0 * jac.T @ (w * (up - down) / 2.0)
+    assert np.abs(expected).max() > 0.0, index
+    np.testing.assert_allclose(prepared.state_gain @ offset, expected, rtol=1e-5,
+                               atol=1e-6 * np.abs(expected).max())
+  # The feedback's plan at the predicted state itself is the unprepared step's.
+  np.testing.assert_array_equal(next(step.feedback(prepared, x)), step.step(x, plan, ref))
+
+
+def test_the_nmpc_prepares_each_pulse_at_the_predicted_state_and_times_only_the_feedback():
+  from fesmj.tracking import run_tracking
+  m = run_tracking("gait", controller="nmpc", profile="clinical", backend="analytic",
+                   duration_s=0.5).metrics
+  # The computation the budget bounds is the feedback phase; the whole call adds the
+  # preparation of the next pulse.
+  assert m["computation_whole_max_s"] > m["computation_max_s"] > 0.0

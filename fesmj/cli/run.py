@@ -152,7 +152,8 @@ def _print_run_summary(run) -> None:
     print(f"  computation per sample (measured, not simulated): median "
           f"{m['computation_median_s'] * 1e3:.3f} ms, 99th percentile "
           f"{m['computation_p99_s'] * 1e3:.3f} ms, max {m['computation_max_s'] * 1e3:.3f} ms; "
-          f"budget {m['computation_budget_s'] * 1e3:.3f} ms (simulated)")
+          f"budget {m['computation_budget_s'] * 1e3:.3f} ms (simulated); the whole call, "
+          f"preparation included: max {m['computation_whole_max_s'] * 1e3:.3f} ms")
   else:
     print(f"  computation budget {m['computation_budget_s'] * 1e3:.3f} ms (simulated; the "
           f"compiled loop ran the law, so its time per sample was not measured)")

@@ -21,6 +21,14 @@ the expanded rollout), and the step d solves the box-constrained QP
 mu a Levenberg-Marquardt damping (Levenberg 1944, Marquardt 1963) that keeps a full step from
 leaving the region where the linearisation holds. Scaled: currents over the ceiling, deg.
 
+Split as the real-time iteration is (Diehl et al. 2005): the preparation phase
+(:meth:`GaussNewtonStep.prepare`), before the measurement arrives, linearises at the state the
+rollout is predicted to start from and builds the QP; the feedback phase
+(:meth:`GaussNewtonStep.feedback`), once the measured state x0 is known, only moves the QP's
+gradient by 2 G' W (dTheta/dx0) (x0 - x_predicted) (the initial-value embedding: the
+linearised rollout from the measured state) and by the reference's change (exact), and solves
+the QP: the measurement-to-command time is the QP's, not the linearisation's.
+
 Why DAQP (Arnstroem, Bemporad & Axehill 2022, IEEE Trans. Automat. Contr. 67(8):4362-4369, a
 dual active-set method with recursive LDL' updates, made for the small dense QPs of embedded
 MPC): the condensed QP is small and dense (2 x 20 currents on the clinical gait) with bounds
@@ -40,6 +48,7 @@ May use: :mod:`fesmj.layouts`, :mod:`fesmj.optimal.problem`, casadi, numpy.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import casadi as ca
@@ -48,7 +57,7 @@ import numpy as np
 from fesmj.layouts import N_STATE
 from fesmj.optimal.problem import ShootingProblem
 
-__all__ = ["GaussNewtonStep"]
+__all__ = ["GaussNewtonStep", "Prepared"]
 
 _DEG = 180.0 / math.pi
 
@@ -85,8 +94,12 @@ class GaussNewtonStep:
     hessian = 2.0 * ca.mtimes(jac.T, weighted) + 2.0 * e * ca.SX.eye(self.n)
     gradient = (2.0 * ca.mtimes(weighted.T, theta_deg - ref) + ca.DM(charge)
                 + 2.0 * e * z0)
+    # The gradient's change per unit change of the state the rollout starts from (n, N_STATE):
+    # the feedback phase's correction for a measured state off the predicted one.
+    state_gain = 2.0 * ca.mtimes(weighted.T, ca.jacobian(theta_deg, x0))
     self._linearise = ca.Function("rti_linearise", [x0, cur], [theta_deg, jac])
-    self._qp_parts = ca.Function("rti_qp_parts", [x0, cur, ref], [hessian, gradient, z0])
+    self._qp_parts = ca.Function("rti_qp_parts", [x0, cur, ref],
+                                 [hessian, gradient, z0, state_gain, -2.0 * weighted.T])
     self._qp = ca.conic("rti_qp", "daqp", {"h": ca.Sparsity.dense(self.n, self.n),
                                            "a": ca.Sparsity(0, self.n)},
                         {"error_on_fail": False})
@@ -96,40 +109,77 @@ class GaussNewtonStep:
     """The step's QP in the scaled currents z = I / I_ceiling (module docstring): (Hessian
     (n, n), gradient (n,), lower and upper bounds of the step (n,), z0 (n,)), n = 2 n_decided,
     order (I_q, I_h) of each decided command in turn; ``damping`` None: the step's own."""
-    hessian, gradient, lower, upper, z0 = self._undamped(x0, currents_ma, reference_deg)
+    prepared = self.prepare(x0, currents_ma, reference_deg)
     mu = self.damping if damping is None else float(damping)
-    return hessian + 2.0 * mu * np.eye(self.n), gradient, lower, upper, z0
+    return (prepared.hessian + 2.0 * mu * np.eye(self.n), prepared.gradient, -prepared.z0,
+            1.0 - prepared.z0, prepared.z0)
 
-  def _undamped(self, x0, currents_ma, reference_deg):
-    hessian, gradient, z0 = self._qp_parts(np.asarray(x0, float),
-                                           np.asarray(currents_ma, float).T,
-                                           np.asarray(reference_deg, float))
-    z0 = np.asarray(z0).ravel()
-    return np.asarray(hessian), np.asarray(gradient).ravel(), -z0, 1.0 - z0, z0
+  def prepare(self, x_predicted, currents_ma: np.ndarray,
+              reference_deg: np.ndarray) -> "Prepared":
+    """The preparation phase (Diehl et al. 2005), before the measurement arrives: the QP
+    linearised at the state the rollout is predicted to start from, ``x_predicted``, and the
+    linearisation point ``currents_ma``."""
+    reference_deg = np.asarray(reference_deg, float)
+    hessian, gradient, z0, state_gain, reference_gain = self._qp_parts(
+        np.asarray(x_predicted, float), np.asarray(currents_ma, float).T, reference_deg)
+    return Prepared(x_predicted=np.asarray(x_predicted, float).copy(),
+                    currents_ma=np.asarray(currents_ma, float).copy(),
+                    reference_deg=reference_deg.copy(),
+                    hessian=np.asarray(hessian), gradient=np.asarray(gradient).ravel(),
+                    z0=np.asarray(z0).ravel(), state_gain=np.asarray(state_gain),
+                    reference_gain=np.asarray(reference_gain))
 
-  def steps(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
-            factors=(1.0,)):
-    """The currents (n_commands, 2) mA after one Gauss-Newton step from ``currents_ma`` (the
-    linearisation point, the fixed rows kept) from state ``x0``, for the damping times each of
-    ``factors`` in turn (a generator: one linearisation, one QP per step taken; the
+  def feedback(self, prepared: "Prepared", x0, reference_deg=None, factors=(1.0,)):
+    """The feedback phase, from the measured state ``x0`` (and the reference at the nodes,
+    default the prepared one): the currents (n_commands, 2) mA after the prepared step, its
+    gradient moved by the state's distance from the predicted one (first order: the
+    linearisation's own) and by the reference's (exact: the gradient is linear in it), for the
+    damping times each of ``factors`` in turn (a generator, one QP per step taken: the
     Levenberg-Marquardt retry of a rejected step with more damping). A QP DAQP does not solve
     gives the linearisation point."""
     p = self.problem
-    start = np.asarray(currents_ma, float).copy()
+    start = prepared.currents_ma
     if not self.n:
-      yield start
+      yield start.copy()
       return
-    hessian, gradient, lower, upper, z0 = self._undamped(x0, start, reference_deg)
-    eye = np.eye(self.n)
+    gradient = prepared.gradient + prepared.state_gain @ (np.asarray(x0, float)
+                                                          - prepared.x_predicted)
+    if reference_deg is not None:
+      gradient = gradient + prepared.reference_gain @ (np.asarray(reference_deg, float)
+                                                       - prepared.reference_deg)
+    z0, eye = prepared.z0, np.eye(self.n)
     for factor in factors:
       out = start.copy()
-      sol = self._qp(h=hessian + 2.0 * self.damping * factor * eye, g=gradient, lbx=lower,
-                     ubx=upper)
+      sol = self._qp(h=prepared.hessian + 2.0 * self.damping * factor * eye, g=gradient,
+                     lbx=-z0, ubx=1.0 - z0)
       if self._qp.stats().get("success", False):
         z = np.clip(z0 + np.asarray(sol["x"]).ravel(), 0.0, 1.0)
         out[p.decided] = z.reshape(-1, 2) * p.ceiling_ma
       yield out
 
+  def steps(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
+            factors=(1.0,)):
+    """:meth:`feedback` of a step prepared at ``x0`` itself (no prediction)."""
+    return self.feedback(self.prepare(x0, currents_ma, reference_deg), x0, factors=factors)
+
   def step(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray) -> np.ndarray:
     """:meth:`steps` at the step's own damping."""
     return next(self.steps(x0, currents_ma, reference_deg))
+
+
+@dataclasses.dataclass(frozen=True)
+class Prepared:
+  """A prepared real-time step (:meth:`GaussNewtonStep.prepare`): the predicted state
+  (N_STATE,), the linearisation point (n_commands, 2) mA, the undamped QP's Hessian (n, n) and
+  gradient (n,) there for the reference (n_nodes,) deg, z0 (n,) the decided currents over the
+  ceiling, and the gradient's change per unit of each state (n, N_STATE) and of the reference
+  (n, n_nodes)."""
+
+  x_predicted: np.ndarray
+  currents_ma: np.ndarray
+  reference_deg: np.ndarray
+  hessian: np.ndarray
+  gradient: np.ndarray
+  z0: np.ndarray
+  state_gain: np.ndarray
+  reference_gain: np.ndarray
