@@ -100,8 +100,9 @@ from fesmj.optimal import (
   GaussNewtonStep,
   LoopTiming,
   MuscleDrive,
-  Segment,
   ShootingProblem,
+  cut_segments,
+  split_segments,
   Smoothing,
   loop_segments,
   pulse_driven_timing,
@@ -195,30 +196,6 @@ class NMPCParams(ObserverParams):
     validate_fields(self)
 
 
-def _cut(segments: list[Segment], at: int) -> list[Segment]:
-  """The segments from step ``at`` on, split there, counted from ``at``."""
-  out = []
-  for s in segments:
-    end = s.start + s.steps
-    if end <= at:
-      continue
-    start = max(s.start, at)
-    out.append(dataclasses.replace(s, start=start - at, steps=end - start))
-  return out
-
-
-def _split(segments: list[Segment], at: int) -> list[Segment]:
-  """The segments with a boundary at step ``at``."""
-  out = []
-  for s in segments:
-    if s.start < at < s.start + s.steps:
-      out += [dataclasses.replace(s, steps=at - s.start),
-              dataclasses.replace(s, start=at, steps=s.start + s.steps - at)]
-    else:
-      out.append(s)
-  return out
-
-
 @register_controller
 class NMPC(Controller):
   """Nonlinear MPC on the twin (module docstring). Needs the reference, the plant parameters
@@ -271,7 +248,7 @@ class NMPC(Controller):
                         pulse_active_s=stim.pulse_active_s, **pulse_driven_timing(plant))
     segments, instants = loop_segments(timing, (past + ahead) * period_steps + 1)
     now, nxt = int(instants[past]), int(instants[past + 1])
-    segments = _cut(_split(segments, nxt), now)
+    segments = cut_segments(split_segments(segments, nxt), now)
     segments = [s for s in segments if s.start < ahead * period_steps]
     self._past = past
     self._n_commands = past + ahead

@@ -17,7 +17,9 @@ May use: :mod:`fesmj.optimal.symbolic`, :mod:`fesmj.optimal.schedule`,
 from fesmj.optimal.symbolic import Smoothing
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
 from fesmj.optimal.rti import GaussNewtonStep
-from fesmj.optimal.schedule import LoopTiming, Segment, loop_segments, pulse_driven_timing
+from fesmj.optimal.schedule import (LoopTiming, Segment, cut_segments, loop_segments,
+                                    pulse_driven_timing, split_segments)
 
 __all__ = ["Smoothing", "MuscleDrive", "ShootingProblem", "Solution", "LoopTiming", "Segment",
-           "loop_segments", "pulse_driven_timing", "GaussNewtonStep"]
+           "loop_segments", "pulse_driven_timing", "GaussNewtonStep", "cut_segments",
+           "split_segments"]

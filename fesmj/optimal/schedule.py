@@ -17,7 +17,8 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["Segment", "LoopTiming", "loop_segments", "pulse_driven_timing"]
+__all__ = ["Segment", "LoopTiming", "loop_segments", "pulse_driven_timing", "cut_segments",
+           "split_segments"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,3 +150,27 @@ def loop_segments(timing: LoopTiming, n_steps: int) -> tuple[list[Segment], np.n
                       (float(pulse[a, 0]), float(pulse[a, 1])))
               for a, b in zip(starts, ends)]
   return segments, instants
+
+
+def cut_segments(segments: list[Segment], at: int) -> list[Segment]:
+  """The segments from step ``at`` on, split there, counted from ``at``."""
+  out = []
+  for s in segments:
+    end = s.start + s.steps
+    if end <= at:
+      continue
+    start = max(s.start, at)
+    out.append(dataclasses.replace(s, start=start - at, steps=end - start))
+  return out
+
+
+def split_segments(segments: list[Segment], at: int) -> list[Segment]:
+  """The segments with a boundary at step ``at``."""
+  out = []
+  for s in segments:
+    if s.start < at < s.start + s.steps:
+      out += [dataclasses.replace(s, steps=at - s.start),
+              dataclasses.replace(s, start=at, steps=s.start + s.steps - at)]
+    else:
+      out.append(s)
+  return out
