@@ -43,11 +43,12 @@ Real time: the loop simulates the NMPC's computation budget (``ctrl.budget_s``, 
 :attr:`NMPC.default_budget_s`, a third of the RehaStim 2's pulse period): each command is sent
 that long after its measurement, whatever the solve took on this machine, and the prediction
 knows it (the budget is added to the command latency of its timing). The wall time of each
-pulse's whole computation (the observer, the solve, the fallback's check) is kept as its solve
-time: the run's ``computation_*`` metrics compare it with the budget
-(:func:`fesmj.loop.closed_loop.computation_metrics`), and :meth:`NMPC.metrics` reports
-``solve_time_max_s``, ``solve_time_median_s``, ``missed_deadlines`` (solves longer than the
-whole control period) and ``fallback_solves``.
+pulse's whole call (the observer, the step, the fallback's check and, with the real-time
+iteration, the next pulse's preparation) is kept as its solve time; the feedback phase alone
+(measurement to command, :attr:`NMPC.last_feedback_s`) is what the run's ``computation_*``
+metrics compare with the budget (:func:`fesmj.loop.closed_loop.computation_metrics`), and
+:meth:`NMPC.metrics` reports ``solve_time_max_s``, ``solve_time_median_s``,
+``missed_deadlines`` (whole calls longer than the control period) and ``fallback_solves``.
 
 Tuning [choice], by hand on the clinical gait (twin backend; RMS error from the end of the
 first stride; goniometer noise seed 0 unless said), one change at a time, with IPOPT (the
@@ -79,7 +80,8 @@ the single-shooting check compiled) are those of docs/clinical_control.md.
 
 May use: :mod:`controllers.base`, :mod:`fesmj.errors`, :mod:`fesmj.records`,
 :mod:`fesmj.stimulator`, :mod:`fesmj.plant.params`, :mod:`fesmj.layouts`, :mod:`fesmj.optimal`,
-:mod:`fesmj.sensors`, :mod:`controllers.twin_predictor`, numpy.
+:mod:`fesmj.sensors`, :mod:`fesmj.loop.delivery` (the device's pulse rule),
+:mod:`controllers.twin_predictor`, numpy.
 """
 
 from __future__ import annotations
@@ -96,6 +98,7 @@ from controllers.base import (Controller, ControlSignals, computation_budget_s,
 from controllers.twin_predictor import ObserverParams, TwinPredictor
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
+from fesmj.loop.delivery import pulse_onset
 from fesmj.optimal import (
   GaussNewtonStep,
   LoopTiming,
@@ -209,8 +212,9 @@ class NMPC(Controller):
   default_budget_source = (
       "[choice] a third of the RehaStim 2's 33 ms pulse period (1/90 s): with its 20 ms command "
       "latency the command still meets the next pulse, and the controller keeps two thirds of "
-      "the period free. IPOPT's solves (about 30 ms median) do not meet it yet: the run's "
-      "over_budget_samples count them")
+      "the period free. The real-time iteration (scheme rti) meets it (docs/clinical_control.md); "
+      "IPOPT's solves (scheme ipopt, about 30 ms median) do not: the run's over_budget_samples "
+      "count them")
   #: It sets both currents itself: the co-contraction keys (xi, u_nom, tau) do not apply.
   uses_allocation = False
 
@@ -309,10 +313,8 @@ class NMPC(Controller):
     n = int(round(time_s / h))
     if not self._on_pulses:
       return (n + int(round(self.period_s / h))) * h
-    f = self.stim.frequency_hz
-    k = math.floor(n * h * f + 1e-9)
-    m = max(n + 1, int(math.ceil((k + 1 - 1e-9) / (h * f))) - 1)
-    while math.floor(m * h * f + 1e-9) <= k:
+    m = n + 1
+    while not pulse_onset(m, h, self.stim.frequency_hz):
       m += 1
     return m * h
 

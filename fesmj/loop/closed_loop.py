@@ -6,8 +6,9 @@ call signature and a ``signals`` attribute) and a reference into the command sou
 loop holds each command for the control period on either backend. Controllers are passed in,
 never looked up by name here.
 
-Each call's wall time is kept (:attr:`ClosedLoop.compute_s`) for the run's computation
-figures (:func:`computation_metrics`); nothing the loop simulates reads it.
+Each call's wall time, and its measurement-to-command part, are kept
+(:attr:`ClosedLoop.call_s`, :attr:`ClosedLoop.compute_s`) for the run's computation figures
+(:func:`computation_metrics`); nothing the loop simulates reads them.
 
 May use: numpy.
 """
