@@ -36,7 +36,7 @@ import numpy as np
 from fesmj.config import RunConfig
 from fesmj.errors import InputError
 from fesmj.layouts import pack_plant
-from fesmj.loop.simulate import KneeState, steps_for
+from fesmj.loop.simulate import steps_for
 from fesmj.optimal.symbolic import Smoothing
 from fesmj.outputs.files import versions
 from fesmj.optimal.problem import MuscleDrive, ShootingProblem, Solution
@@ -256,7 +256,7 @@ def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
                                                                         smoothing)
   plant, stim, scen = prepared.plant, prepared.stim, prepared.scenario
   h = plant.timestep_s
-  x0 = KneeState().as_vector()
+  x0 = prepared.initial.as_vector()  # the knee at rest, as the run starts
   ref = np.array([np.degrees(scen.reference(float(t))[0]) for t in problem.node_time_s])
   if guess_ma is None:
     guess_ma = np.full((len(instants), 2), _guess_current(stim, options.guess_fraction, ceiling))

@@ -9,7 +9,8 @@ ClosedLoop` turns a controller and a reference into the loop's command source. S
 :mod:`fesmj.scenarios.closed_loop`, metrics in :mod:`fesmj.metrics`.
 
 May use: :mod:`controllers`, :mod:`fesmj.config`, :mod:`fesmj.plant`, :mod:`fesmj.stimulator`,
-:mod:`fesmj.scenarios`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.outputs`, numpy.
+:mod:`fesmj.scenarios`, :mod:`fesmj.loop`, :mod:`fesmj.metrics`, :mod:`fesmj.outputs`,
+:mod:`fesmj.reach`, numpy.
 """
 
 from __future__ import annotations
@@ -32,7 +33,10 @@ from fesmj.metrics import tracking_metrics
 from fesmj.outputs.progress import Progress
 from fesmj.plant.model import Plant, check_rest_in_joint_range
 from fesmj.scenarios.references import TabulatedReference
-from fesmj.scenarios.closed_loop import DEFAULT_SCENARIO, GAIT_KEYS, TrackingScenario, get_scenario
+from fesmj.reach import Reach, reach, rest_angle_deg
+from fesmj.scenarios.closed_loop import (DEFAULT_SCENARIO, GAIT_KEYS, UNREACHABLE_CHOICES,
+                                         UNREACHABLE_KEY, TrackingScenario, get_scenario)
+from fesmj.scenarios.extremes import check_reachable
 from fesmj.stimulator import StimulationParams
 
 __all__ = ["TrackingRun", "PreparedRun", "run_tracking", "run_config_tracking", "record_run",
@@ -163,7 +167,7 @@ def record_run(config: RunConfig, prepared: "PreparedRun", source, name: str,
   try:
     sim = simulate(plant, stim, loop, duration_s=scen.duration_s,
                    backend=config.solver.backend if backend is None else backend,
-                   initial=KneeState(), control_period_steps=prepared.control_steps,
+                   initial=prepared.initial, control_period_steps=prepared.control_steps,
                    record_every=config.solver.record_every, progress=bar,
                    external_torque=external_torque, acceleration=config.solver.acceleration,
                    sensor=config.sensor, seed=config.seed)
@@ -200,6 +204,10 @@ class PreparedRun:
     control_steps: the control period in physics steps (>= 1), or None: one sample per pulse
       of the stimulator device (``stim.device``, unless ``ctrl.period_s`` is set).
     length_source: (field, value) of the input that set the run's number of steps.
+    initial: the state the run starts from: the knee at rest (:func:`fesmj.reach.
+      rest_angle_deg`, velocity 0, muscles relaxed and rested).
+    reach: the knee's rest and reachable range under its stimulator (:func:`fesmj.reach.
+      reach`), which the reference was checked against (None: ``scenario.unreachable=run``).
   """
 
   scenario: TrackingScenario
@@ -208,6 +216,8 @@ class PreparedRun:
   stim: StimulationParams
   control_steps: int | None
   length_source: tuple[str, Any]
+  initial: KneeState = KneeState()
+  reach: Reach | None = None
 
 
 def prepare_tracking(scenario: str | None = DEFAULT_SCENARIO, *, controller: str = "hosm",
@@ -242,15 +252,26 @@ def prepare_run(config: RunConfig) -> PreparedRun:
   if config.scenario.reference_sha256 is not None:
     _check_reference_unchanged(reference_csv, config.scenario.reference_sha256)
   plant = config.load_plant()
-  check_rest_in_joint_range(plant.params, math.degrees(KneeState().angle_rad))
+  # Every run starts at rest, where the relaxed knee hangs (90 deg on the paper's knee).
+  rest_deg = rest_angle_deg(plant.params)
+  check_rest_in_joint_range(plant.params, rest_deg)
+  unreachable = str(scen_over.get(UNREACHABLE_KEY, "refuse"))
+  if unreachable not in UNREACHABLE_CHOICES:
+    raise InputError(f"scenario.{UNREACHABLE_KEY}", unreachable,
+                     f"one of {', '.join(UNREACHABLE_CHOICES)} (run: a reference outside the "
+                     "knee's reachable range runs anyway)")
   lo, hi = (math.degrees(v) for v in plant.params.range_rad)
   scen = get_scenario(config.scenario.name, scen_over, reference_csv=reference_csv,
-                      angle_range_deg=(lo, hi))
+                      angle_range_deg=(lo, hi), rest_deg=rest_deg)
   if duration_s is not None:
     scen = dataclasses.replace(scen, duration_s=duration_s)
   length = _length_source(scen, duration_s, scen_over, timestep_s)
   # Bound the run's length before anything is sized from it, naming the input that set it.
   steps_for(scen.duration_s, plant.timestep_s, blame=length)
+  knee_reach = None
+  if unreachable == "refuse":
+    knee_reach = reach(plant.params, stim, plant.timestep_s)
+    check_reachable(scen, knee_reach)
   on_pulses = (stim.profile is not None and "period_s" not in ctrl_over
                and "period_s" not in dict(scen.controller_overrides))
   if on_pulses:  # one command per pulse: the controller's period is the device's
@@ -273,7 +294,8 @@ def prepare_run(config: RunConfig) -> PreparedRun:
   if not isinstance(backend, Backend) and backend not in {b.value for b in Backend}:
     raise InputError("backend", backend, f"one of {', '.join(b.value for b in Backend)}")
   return PreparedRun(scenario=scen, controller=ctrl, plant=plant, stim=stim,
-                     control_steps=control_steps, length_source=length)
+                     control_steps=control_steps, length_source=length,
+                     initial=KneeState(angle_rad=math.radians(rest_deg)), reach=knee_reach)
 
 
 def _check_reference_unchanged(path: str, sha256: str) -> None:

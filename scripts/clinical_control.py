@@ -36,8 +36,8 @@ Each run's metrics: RMS error (gait: from the end of the first stride), the wors
 and the number of steps that never settle, the worst hold RMS error, whether the step bar is
 met, the peak current (the larger muscle's), the delivered charge of both muscles, an NMPC's
 solve times, and, after ``--limits-from``, the ratio of the RMS error to the optimum replayed
-on the exact model. The open-loop limit of the physio hamstrings (fully recruited from rest at
-90 deg on the twin) is also recorded: the steps' 130 deg target lies beyond it.
+on the exact model. The physio knee's rest and reachable range in the clinical loop
+(fesmj.reach) are also recorded: the steps, 40 deg about the rest, lie inside it.
 
 A model mismatch (:data:`MISMATCH`): the model-based controllers (``implicit_smc``, ``ilc``,
 ``nmpc``) run the clinical gait again with their model's muscle strengths off the plant's
@@ -51,6 +51,7 @@ docs/figures/clinical_control.png); ``python scripts/docs_pages.py --write`` ren
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -150,19 +151,14 @@ def add_limits(results: dict, study: dict) -> None:
   results["limits_from"] = "docs/data/optimal.json (scripts/optimal_study.py)"
 
 
-def hamstrings_limit_deg() -> dict:
-  """The physio knee's flexion under fully recruited hamstrings from rest at 90 deg, on the
-  twin of the clinical loop (deg at 0.5, 1, 2 and 3 s): what the 130 deg step can reach."""
-  from controllers.twin_predictor import TwinPredictor
+def knee_reach() -> dict:
+  """The physio knee's rest and reachable range in the clinical loop (fesmj.reach.reach: what
+  each muscle holds at the RehaStim 2's largest current), which the steps lie inside."""
   from fesmj.config import RunConfig
-  cfg = RunConfig.parse({}, preset=None, controller="pid", scenario="steps", profile="clinical")
-  stim = cfg.stimulation
-  twin = TwinPredictor(cfg.load_plant().params, stim, 1.0 / stim.frequency_hz,
-                       observer_gain=0.0, velocity_gain_per_s=0.0, measurement_age_s=0.0)
-  twin.observe(0.0, math.pi / 2, 0.0)
-  full = stim.max_current_ma
-  return {f"{t:g}": math.degrees(twin.predict(t, held=(0.0, full))[0][4])
-          for t in (0.5, 1.0, 2.0, 3.0)}
+  from fesmj.reach import reach
+  cfg = RunConfig.parse({}, preset=None, scenario="steps", profile="clinical")
+  plant = cfg.load_plant()
+  return dataclasses.asdict(reach(plant.params, cfg.stimulation, plant.timestep_s))
 
 
 #: The controller's model off the plant [choice]: (label, quadriceps F0 factor, hamstrings F0
@@ -308,7 +304,7 @@ def run_all(quick: bool) -> tuple[dict, dict]:
               runs=runs, optimal_rms_deg=optimal, optimal_available=False,
               mismatch=[] if quick else run_mismatch(),
               budgets=[] if quick else run_budgets(),
-              hamstrings_limit_deg=hamstrings_limit_deg(), gains_clinical=gains,
+              knee_reach=knee_reach(), gains_clinical=gains,
               ideal_period_s=float(IDEAL_PERIOD_S), quick=quick), series
 
 
@@ -390,9 +386,12 @@ def findings(results: dict) -> str:
              for c in NEW if _run(results, loop, "gait", c)]
     lines.append(f"- `gait`, {label}: {', '.join(parts)} RMS; the best earlier controller "
                  f"`{g_old['controller']}` {g_old['metrics']['rms_error_deg']:.2f}°")
-  limit = results["hamstrings_limit_deg"]
-  lines.append(f"- physio hamstrings fully recruited from rest at 90°: {limit['1']:.1f}° after "
-               f"1 s, {limit['3']:.1f}° after 3 s (the twin of the clinical loop)")
+  r = results["knee_reach"]
+  lines.append(f"- physio knee in the clinical loop: rests at {r['rest_deg']:.1f}°, held from "
+               f"{r['extension_deg']:.1f}° to {r['flexion_deg']:.1f}° (what each muscle holds "
+               f"at {r['current_ma']:.0f} mA; `fesmj list --reach --profile clinical`): the "
+               f"steps, {r['rest_deg'] + 40:.1f}° and {r['rest_deg'] - 40:.1f}° about the rest, "
+               "lie inside it")
   if "ideal" in loops:
     m = _run(results, "ideal", "steps", "implicit_smc")
     g = _run(results, "ideal", "gait", "implicit_smc")

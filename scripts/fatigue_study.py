@@ -5,7 +5,10 @@
 On the MuJoCo knee with ``--preset physio`` (Riener's fitness on both muscles, the passive knee
 moment, EMD, pulse-train input; 1e-4 s RK4, the MJCF's step), with fesmj.tracking.run_tracking:
 
-- the task: the paper's steps cycle (90 deg, 130 deg for 1-4 s, 50 deg for 6-9 s) repeated
+- the task: the ``steps`` scenario's cycle on the physio knee (its rest, about 72 deg; 40 deg
+  above it for 1-4 s, 40 deg below for 6-9 s: the paper's 90/130/50 deg on the paper's knee,
+  :mod:`fesmj.scenarios.closed_loop`; the paper's own 130 deg is beyond the physio hamstrings,
+  ``fesmj list --reach --preset physio``) repeated
   :data:`CYCLES` times, given as a CSV reference (``reference_csv``): the ``steps`` scenario does
   not repeat, and a cubic-spline reference cannot jump, so each step is a quintic blend over
   :data:`TRANSITION_S` [choice: a tenth of the HOSM's settling bar, short beside the 3 s holds];
@@ -18,7 +21,7 @@ moment, EMD, pulse-train input; 1e-4 s RK4, the MJCF's step), with fesmj.trackin
   fesmj.metrics), each muscle's fitness at the cycle's end;
 - the time the task is held: the start of the first cycle that is not held (the whole run if
   every cycle is). A cycle is held when its RMS error is below the no-stimulation RMS (the
-  reference's RMS about rest, 90 deg: what a knee left at rest misses it by; a controller above
+  reference's RMS about the rest: what a knee left at rest misses it by; a controller above
   it does no better than none) and exceeds the rested run's RMS on the same cycle by at most
   :data:`BAR_EXTRA_DEG` (what fatigue may cost). A fixed bar such as 5 deg RMS cannot be used:
   on the physio knee every controller misses the paper's steps by more than that rested
@@ -33,6 +36,7 @@ and On-Off only, for the test) under a minute.
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
 import time
@@ -42,9 +46,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _docs_data
 from _docs_data import DATA, ROOT, machine, write_data
 
-#: The steps cycle [paper section IV]: (t_start, t_end, angle deg) within one cycle, else BASE.
-HOLDS = ((1.0, 4.0, 130.0), (6.0, 9.0, 50.0))
-BASE_DEG = 90.0
+#: The steps' hold times within one cycle [paper section IV] (s); the angles are the scenario's.
+HOLD_TIMES = ((1.0, 4.0), (6.0, 9.0))
 CYCLE_S = 12.0                  # the paper's scenario length: one cycle
 CYCLES = 12                     # 144 s [choice]: the issue's "about 3 minutes", within budget
 QUICK_CYCLES = 2
@@ -74,14 +77,27 @@ def _blend(x: np.ndarray) -> np.ndarray:
   return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
+@functools.cache
+def cycle() -> tuple[float, tuple[tuple[float, float, float], ...]]:
+  """(base deg, holds (t_start s, t_end s, angle deg)) of the ``steps`` scenario on the physio
+  knee: steps of STEP_AMPLITUDE_DEG about its rest (fesmj.reach.rest_angle_deg)."""
+  from fesmj.config import RunConfig
+  from fesmj.reach import rest_angle_deg
+  from fesmj.scenarios.closed_loop import STEP_AMPLITUDE_DEG
+  rest = rest_angle_deg(RunConfig.parse(None, preset="physio").plant)
+  (a0, a1), (b0, b1) = HOLD_TIMES
+  return rest, ((a0, a1, rest + STEP_AMPLITUDE_DEG), (b0, b1, rest - STEP_AMPLITUDE_DEG))
+
+
 def reference_deg(time_s: np.ndarray) -> np.ndarray:
   """The repeated steps cycle (deg) at ``time_s`` (s): each hold's jump blended over
   TRANSITION_S from its start and end."""
+  base, holds = cycle()
   phase = np.asarray(time_s, dtype=float) % CYCLE_S
-  angle = np.full_like(phase, BASE_DEG)
-  for t0, t1, hold in HOLDS:
-    angle += (hold - BASE_DEG) * (_blend((phase - t0) / TRANSITION_S)
-                                  - _blend((phase - t1) / TRANSITION_S))
+  angle = np.full_like(phase, base)
+  for t0, t1, hold in holds:
+    angle += (hold - base) * (_blend((phase - t0) / TRANSITION_S)
+                              - _blend((phase - t1) / TRANSITION_S))
   return angle
 
 
@@ -138,8 +154,9 @@ def one_run(csv: Path, controller: str, overrides: dict, cycles: int) -> dict:
 
 
 def no_stimulation_rms_deg() -> float:
-  """The RMS (deg) by which a knee left at rest (BASE_DEG) misses one cycle, on a 1 ms grid."""
-  return float(np.sqrt(np.mean((reference_deg(np.arange(0.0, CYCLE_S, 1e-3)) - BASE_DEG) ** 2)))
+  """The RMS (deg) by which a knee left at rest misses one cycle, on a 1 ms grid."""
+  base, _ = cycle()
+  return float(np.sqrt(np.mean((reference_deg(np.arange(0.0, CYCLE_S, 1e-3)) - base) ** 2)))
 
 
 def held(fatigued: dict, rested: dict, bar_deg: float) -> dict:
@@ -175,6 +192,7 @@ def study(quick: bool) -> dict:
   return dict(quick=quick, preset="physio", cycle_s=CYCLE_S, cycles=cycles,
               duration_s=cycles * CYCLE_S, transition_s=TRANSITION_S,
               bar_extra_rms_deg=BAR_EXTRA_DEG, no_stimulation_rms_deg=bar,
+              rest_deg=cycle()[0], hold_deg=[hold for _, _, hold in cycle()[1]],
               record_every=RECORD_EVERY, runs=rows)
 
 

@@ -115,8 +115,9 @@ LAYERS = (
     ("optimal control", ("fesmj.optimal",), "the solver library of fesmj optimal and nmpc"),
     ("controllers", ("controllers",), "the control laws"),
     ("runs", ("fesmj.tracking", "fesmj.compare", "fesmj.physical_limit", "fesmj.validation",
-              "fesmj.render"),
-     "closed-loop runs by name, comparisons, the physical limit, validation, video"),
+              "fesmj.render", "fesmj.reach"),
+     "closed-loop runs by name, comparisons, the physical limit, validation, video, the "
+     "knee's rest and reach"),
     ("studies", ("fesmj.identify", "fesmj.sweep"), "identification, sweeps"),
     ("environments", ("fesmj.envs",), "the Gymnasium environment"),
     ("bench", ("fesmj.bench",), "fesmj bench"),

@@ -53,6 +53,8 @@ NOT_RESULTS = {
         "prints each estimate with its 95 % interval",  # fesmj identify's interval level
         "(default 1e-4 s, the paper's sampling period",
         "130° for 1–4 s, 50° for 6–9 s, 90° otherwise",  # the paper's steps (the reference)
+        "(whose rest is 90°)",                        # the paper's rest (MODEL.md section 1)
+        "exactly 90° on the paper's knee",            # the same
         "| 12 s |",                                   # scenario durations (inputs)
         "knee flexion (+12°",                         # the gait's offset [choice]
         "5 strides after a 2.5 s entry from rest",    # the gait scenario's defaults
@@ -239,13 +241,14 @@ NOT_RESULTS = {
         "the physio knee answers 31 ms late",          # the physio preset's EMD (a parameter)
         "on its 4 cm moment arm",                      # its moment arm (a parameter)
         "already at 30 ms of delay",                   # the loop study's input
-        "by every 130° hold",                          # the reference (an input)
-        "(130° for 1–4 s, 50° for 6–9 s, 90° otherwise",  # the paper's steps (the task)
+        "° for 1–4 s",                                 # the steps' hold times (the task)
+        "° for 6–9 s",
+        "(the paper's 130°, 50° and 90° on the",       # the paper's steps (its reference)
+        "paper's knee; the paper's own 130° is beyond",
         "1e-4 s RK4 step (rows kept every 1 ms)",         # the physics step, record_every
         "short beside the 3 s holds",                     # the holds' length (the task)
         "(1 rested, the preset's",                        # the fitness's bounds (preset)
         "minimum 0.2 exhausted",
-        "left at rest at 90°",                            # the rest angle
         "say 5° RMS",                                     # a bar the page says is unusable
     ],
     "docs/identification.md": [

@@ -184,7 +184,9 @@ def test_env_equals_a_plain_python_loop_of_the_same_functions():
   pw = stim.pulse_width_us
   top = min(profile.current_max_ma, stim.max_current_ma, MAX_CHARGE_UC * 1e3 / pw)
   reference = task.scenario.reference
-  stepper = MujocoStepper(plant, KneeState())
+  from fesmj.reach import rest_angle_deg
+  # The drawn knee starts where it rests (its passive moment lifts it from 90 deg), as fesmj run.
+  stepper = MujocoStepper(plant, KneeState(angle_rad=math.radians(rest_angle_deg(plant.params))))
   x = stepper.state()
   m = sense(0, x[4], x[5], p.si, p.sf, p.angle_buf, p.sst, p.noise)
   bounds = episode.bounds
@@ -711,7 +713,9 @@ def test_a_reset_renews_the_episode_as_a_new_one():
   for name in expect:
     assert np.array_equal(got[name], expect[name]), name
   assert np.std(got["pipe.noise"]) > 0  # the noise is there, drawn from the new seed
-  stepper = MujocoStepper(env.task.plant, KneeState())
+  from fesmj.reach import rest_angle_deg
+  rest_rad = math.radians(rest_angle_deg(env.task.plant.params))
+  stepper = MujocoStepper(env.task.plant, KneeState(angle_rad=rest_rad))
   size = mujoco.mj_stateSize(env.model, mujoco.mjtState.mjSTATE_INTEGRATION)
   here, there = np.empty(size), np.empty(size)
   mujoco.mj_getState(env.model, env.data, here, mujoco.mjtState.mjSTATE_INTEGRATION)

@@ -19,12 +19,19 @@ sys.path.insert(0, str(ROOT / "scripts"))
 import fatigue_study  # noqa: E402  (scripts/ is not a package)
 
 
-def test_the_reference_is_the_papers_steps_cycle_repeated_with_blended_jumps():
+def test_the_reference_is_the_steps_cycle_about_the_physio_rest_repeated_with_blended_jumps():
+  from fesmj.config import RunConfig
+  from fesmj.reach import rest_angle_deg
+  from fesmj.tracking import prepare_run
+  rest = rest_angle_deg(RunConfig.parse(None, preset="physio").plant)
+  steps = prepare_run(RunConfig.parse(None, preset="physio", scenario="steps")).scenario
+  assert fatigue_study.cycle() == (steps.reference.base_deg, steps.reference.holds)
+  up, down = rest + 40.0, rest - 40.0
   t = np.array([0.5, 2.5, 5.0, 7.5, 11.0, 14.5, 19.5, 1.0 + fatigue_study.TRANSITION_S / 2])
-  want = [90.0, 130.0, 90.0, 50.0, 90.0, 130.0, 50.0, 110.0]  # the last: halfway up the blend
+  want = [rest, up, rest, down, rest, up, down, rest + 20.0]  # the last: halfway up the blend
   assert np.allclose(fatigue_study.reference_deg(t), want, atol=1e-9)
   dense = fatigue_study.reference_deg(np.arange(0.0, 24.0, 1e-3))
-  assert dense.min() >= 50.0 - 1e-9 and dense.max() <= 130.0 + 1e-9  # the blend never overshoots
+  assert dense.min() >= down - 1e-9 and dense.max() <= up + 1e-9  # the blend never overshoots
   assert np.abs(np.diff(dense)).max() < 1.0  # no jump: at most 1 deg per ms
 
 

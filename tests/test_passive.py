@@ -186,7 +186,8 @@ def test_compiled_loop_is_bit_identical_with_the_passive_moment(backend):
   plain, fast = [run_tracking("steps", backend=backend, duration_s=1.5,
                               overrides=DISTINCT_PASSIVE, fast=f) for f in (False, True)]
   assert _identical(plain.sim, fast.sim) and np.array_equal(plain.control, fast.control)
-  assert plain.sim.angle_deg.max() > 100.0
+  rest = plain.scenario.reference.base_deg  # the passive moment lifts the rest from 90 deg
+  assert rest < 80.0 and plain.sim.angle_deg.max() > rest + 30.0  # it follows the step up
 
 
 def test_the_callback_is_installed_only_with_a_passive_moment_and_only_during_the_run(stim):

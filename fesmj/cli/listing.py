@@ -19,6 +19,13 @@ def add_parser(sub) -> None:
                         "package.module:Class)")
   lst.add_argument("--profiles", action="store_true",
                    help="print the loop profiles, stimulator devices and sensors with sources")
+  lst.add_argument("--profile", default=None, metavar="NAME",
+                   help="the loop profile whose device the knee's reachable range is for "
+                        "(default: none, the ideal stimulator; clinical: the RehaStim 2, and "
+                        "the physio knee unless --preset says otherwise)")
+  lst.add_argument("--reach", action="store_true",
+                   help="print only where the knee rests and the range its stimulator holds "
+                        "it in (fesmj.reach)")
 
 
 def run(args) -> int:
@@ -26,8 +33,12 @@ def run(args) -> int:
   from fesmj.config import RunConfig
   from fesmj.records import parameter_rows
   from fesmj.scenarios.open_loop import DEFAULT_SCENARIO, SCENARIOS
-  config = RunConfig.parse({}, preset=args.preset)  # a bad --preset (name or file) fails
-  plant = config.load_plant()                       # before anything is printed
+  preset = args.preset if args.preset != "paper" or args.profile is None else None
+  config = RunConfig.parse({}, preset=preset, profile=args.profile)  # a bad --preset (name or
+  plant = config.load_plant()                       # file) fails before anything is printed
+  if args.reach:
+    _list_reach(config, plant)
+    return 0
   if args.profiles:
     _list_profiles()
     return 0
@@ -59,8 +70,21 @@ def run(args) -> int:
     print(f"  {key:38s} {shown:>10s} {unit:10s} {text}")
   print("  scenario.quad_ma, scenario.ham_ma (mA), scenario.duration_s, "
         "scenario.control_period_s (s)")
+  _list_reach(config, plant)
   _list_run(args)
   return 0
+
+
+def _list_reach(config, plant) -> None:
+  """Where the knee rests and what its stimulator can hold it at (:func:`fesmj.reach.reach`)."""
+  from fesmj.reach import reach
+  r = reach(plant.params, config.stimulation, plant.timestep_s)
+  device = config.stimulation.device.value
+  print(f"the knee (--preset {config.preset}"
+        + (f", --profile {config.profile}" if config.profile else "")
+        + f", stimulator {device}): {r.describe()}")
+  print("  the steps are +-40 deg about the rest; a reference outside the range is refused "
+        "(--set scenario.unreachable=run runs it anyway)")
 
 
 def _preset_of(name: str):

@@ -2,8 +2,8 @@
 (:class:`KneeTask`), once per env; domain randomisation draws a perturbed plant per episode.
 
 May use: :mod:`fesmj.config`, :mod:`fesmj.envs.episode`, :mod:`fesmj.envs.options`,
-:mod:`fesmj.errors`, :mod:`fesmj.loop`, :mod:`fesmj.scenarios`, :mod:`fesmj.sweep`, mujoco,
-numpy.
+:mod:`fesmj.errors`, :mod:`fesmj.loop`, :mod:`fesmj.reach`, :mod:`fesmj.scenarios`,
+:mod:`fesmj.sweep`, mujoco, numpy.
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ class KneeTask:
   def __init__(self, options: EnvOptions):
     from fesmj.config import RunConfig, SolverOptions
     from fesmj.loop.results import MAX_PHYSICS_STEPS, period_to_steps, steps_for
+    from fesmj.reach import rest_angle_deg
     from fesmj.scenarios.closed_loop import get_scenario
     self.options = options
     self.config = RunConfig.parse(
@@ -42,9 +43,11 @@ class KneeTask:
     self.h = self.plant.timestep_s
     lo, hi = self.plant.params.range_rad
     self.range_rad = (lo, hi)
+    # The steps are about the knee's rest and the gait enters from it, as in fesmj run.
     self.scenario = get_scenario(self.config.scenario.name, dict(self.config.scenario.overrides),
                                  reference_csv=self.config.scenario.reference_csv,
-                                 angle_range_deg=(math.degrees(lo), math.degrees(hi)))
+                                 angle_range_deg=(math.degrees(lo), math.degrees(hi)),
+                                 rest_deg=rest_angle_deg(self.plant.params))
     # Every per-step array is sized from n_total: bounded (MAX_PHYSICS_STEPS) before any is made,
     # naming timestep_s when the duration fits at the default step (the step set the count),
     # else what set the duration (the reference CSV or the scenario).
@@ -128,13 +131,17 @@ class KneeTask:
 
   def rest_state(self, plant) -> tuple[np.ndarray, np.ndarray]:
     """(MuJoCo's ``mjSTATE_INTEGRATION`` vector, the record of :data:`RECORD_SPEC`) of
-    ``plant`` at rest: fesmj's initial state (``KneeState()`` on the ``rest`` keyframe), as
-    ``fesmj run`` starts. Made once for the task's own plant (shared: never write into them)."""
+    ``plant`` at rest: fesmj's initial state (the knee where it rests, :func:`fesmj.reach.
+    rest_angle_deg`: the ``rest`` keyframe's 90 deg on the paper's knee), as ``fesmj run``
+    starts; a drawn plant starts at its own rest. Made once for the task's own plant (shared:
+    never write into them)."""
     if plant is self.plant and self._rest is not None:
       return self._rest
     from fesmj.loop.results import KneeState
     from fesmj.loop.steppers import MujocoStepper
-    stepper = MujocoStepper(plant, KneeState())
+    from fesmj.reach import rest_angle_deg
+    rest = KneeState(angle_rad=math.radians(rest_angle_deg(plant.params)))
+    stepper = MujocoStepper(plant, rest)
     m = plant.model
     integration = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
     mujoco.mj_getState(m, stepper.d, integration, mujoco.mjtState.mjSTATE_INTEGRATION)

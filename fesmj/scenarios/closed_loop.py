@@ -2,12 +2,16 @@
 
 Scenarios (:data:`SCENARIOS`, ``fesmj run SCENARIO``):
 
-- ``steps``: the paper's Fig. 6-7 (130 deg for 1-4 s, 50 deg for 6-9 s, 90 deg otherwise, from
-  rest), 12 s, co-contraction at the controller's default xi.
+- ``steps``: the paper's Fig. 6-7, steps of +-40 deg about the knee's rest (``rest_deg``, where
+  the relaxed knee hangs: :func:`fesmj.reach.rest_angle_deg`): rest + 40 deg for 1-4 s, rest -
+  40 deg for 6-9 s, the rest otherwise, from rest, 12 s, co-contraction at the controller's
+  default xi. On the paper's knee the rest is 90 deg, so these are the paper's 130 and 50 deg
+  exactly; on ``physio`` (rest about 72 deg) about 112 and 32 deg [choice, issue 26: a step
+  the knee can reach and hold, taken from where it starts].
 - ``onoff``: the same with xi_q = xi_h = 0, the On-Off strategy of the paper's Fig. 8 (a
   scenario may start the controller from ``ctrl.*`` settings; it never builds one).
 - ``gait``: Winter's knee flexion (Fig. 9) at natural cadence, 5 strides after a 2 s entry from
-  rest; ``scenario.time_scale`` slows it down.
+  rest (``rest_deg``); ``scenario.time_scale`` slows it down.
 - ``reference``: any reference from a CSV file (``--reference FILE``).
 
 May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.scenarios.references`.
@@ -24,7 +28,8 @@ from fesmj.errors import InputError
 from fesmj.records import parse_decimal
 from fesmj.scenarios.references import GaitReference, StepReference, load_reference_csv
 
-__all__ = ["TrackingScenario", "SCENARIOS", "DEFAULT_SCENARIO", "get_scenario"]
+__all__ = ["TrackingScenario", "SCENARIOS", "DEFAULT_SCENARIO", "get_scenario",
+           "STEP_AMPLITUDE_DEG", "PAPER_REST_DEG", "UNREACHABLE_KEY", "UNREACHABLE_CHOICES"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,40 +59,63 @@ class TrackingScenario:
     return steps(self.duration_s) if steps else []
 
 
-def _steps(name: str, description: str, xi: float | None) -> TrackingScenario:
+#: The steps' amplitude about the rest (deg) [paper section IV: 130 and 50 deg about its 90 deg].
+STEP_AMPLITUDE_DEG = 40.0
+#: The paper's rest (deg, MODEL.md section 1): the shank hanging from a horizontal thigh.
+PAPER_REST_DEG = 90.0
+
+
+def _steps(name: str, description: str, xi: float | None,
+           rest_deg: float = PAPER_REST_DEG) -> TrackingScenario:
   ctrl = () if xi is None else (("xi_q", repr(xi)), ("xi_h", repr(xi)))
-  return TrackingScenario(name=name, description=description, reference=StepReference(),
+  up, down = rest_deg + STEP_AMPLITUDE_DEG, rest_deg - STEP_AMPLITUDE_DEG
+  reference = StepReference(holds=((1.0, 4.0, up), (6.0, 9.0, down)), base_deg=rest_deg)
+  if rest_deg != PAPER_REST_DEG:
+    description = (f"{description.split(':')[0]}: the steps about this knee's rest, {up:.4g} deg "
+                   f"1-4 s, {down:.4g} deg 6-9 s, {rest_deg:.4g} deg otherwise"
+                   + ("; co-contraction" if xi is None else " (On-Off)"))
+  return TrackingScenario(name=name, description=description, reference=reference,
                           duration_s=12.0, controller_overrides=ctrl)
 
 
 def _gait(reference: GaitReference) -> TrackingScenario:
+  entry = "" if reference.rest_deg == PAPER_REST_DEG else f" from {reference.rest_deg:.4g} deg"
   return TrackingScenario(
       name="gait",
       description=f"Winter's knee flexion (+{reference.offset_deg:g} deg), stride "
                   f"{reference.stride_s:.3f} s (time scale {reference.time_scale:g}), "
-                  f"{reference.strides} strides after a {reference.gait_start_s:g} s entry",
+                  f"{reference.strides} strides after a {reference.gait_start_s:g} s entry{entry}",
       reference=reference, duration_s=reference.duration_s,
       evaluation_start_s=reference.gait_start_s + reference.stride_s)
 
 
-SCENARIOS: dict[str, Callable[[], TrackingScenario]] = {
-    "steps": lambda: _steps("steps", "paper Fig. 6-7: 130 deg 1-4 s, 50 deg 6-9 s, 90 deg "
-                            "otherwise; co-contraction", None),
-    "onoff": lambda: _steps("onoff", "paper Fig. 8: the steps with xi_q = xi_h = 0 (On-Off)",
-                            0.0),
-    "gait": lambda: _gait(GaitReference()),
+#: Each scenario made for a knee resting at ``rest_deg`` (deg; default the paper's 90).
+SCENARIOS: dict[str, Callable[..., TrackingScenario]] = {
+    "steps": lambda rest_deg=PAPER_REST_DEG: _steps(
+        "steps", "paper Fig. 6-7: 130 deg 1-4 s, 50 deg 6-9 s, 90 deg otherwise; "
+        "co-contraction", None, rest_deg),
+    "onoff": lambda rest_deg=PAPER_REST_DEG: _steps(
+        "onoff", "paper Fig. 8: the steps with xi_q = xi_h = 0 (On-Off)", 0.0, rest_deg),
+    "gait": lambda rest_deg=PAPER_REST_DEG: _gait(GaitReference(rest_deg=rest_deg)),
 }
 DEFAULT_SCENARIO = "steps"
 GAIT_KEYS = ("time_scale", "strides", "offset_deg")
+#: ``scenario.unreachable=run`` runs a reference outside the knee's reachable range anyway
+#: (default ``refuse``: one line naming the angle and the range, :mod:`fesmj.reach`).
+UNREACHABLE_KEY = "unreachable"
+UNREACHABLE_CHOICES = ("refuse", "run")
 
 
 def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *,
                  reference_csv: str | Path | None = None,
-                 angle_range_deg: tuple[float, float] = (0.0, 150.0)) -> TrackingScenario:
-  """Builds scenario ``name`` (or the CSV ``reference_csv``) with ``scenario.*`` overrides.
+                 angle_range_deg: tuple[float, float] = (0.0, 150.0),
+                 rest_deg: float = PAPER_REST_DEG) -> TrackingScenario:
+  """Builds scenario ``name`` (or the CSV ``reference_csv``) with ``scenario.*`` overrides, for
+  a knee resting at ``rest_deg`` (deg: the steps are about it, the gait enters from it).
 
   Overrides (keys without the prefix): ``duration_s`` for any scenario; ``time_scale``,
-  ``strides`` and ``offset_deg`` for ``gait``.
+  ``strides`` and ``offset_deg`` for ``gait``; ``unreachable`` is not the scenario's (the run
+  reads it, :data:`UNREACHABLE_KEY`) and is ignored here.
   """
   overrides = dict(overrides or {})
   if reference_csv is not None:
@@ -111,15 +139,17 @@ def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *
         if key in overrides:
           raw = overrides.pop(key)
           gait[key] = _number(f"scenario.{key}", raw, integer=(key == "strides"))
-      scen = _gait(GaitReference(**gait)) if gait else SCENARIOS[name]()
+      scen = (_gait(GaitReference(**gait, rest_deg=rest_deg)) if gait
+              else SCENARIOS[name](rest_deg))
     else:
-      scen = SCENARIOS[name]()
+      scen = SCENARIOS[name](rest_deg)
   if "duration_s" in overrides:
     value = _number("scenario.duration_s", overrides.pop("duration_s"))
     scen = dataclasses.replace(scen, duration_s=value)
+  overrides.pop(UNREACHABLE_KEY, None)
   if overrides:
     key = next(iter(overrides))
-    allowed = ["duration_s"] + (list(GAIT_KEYS) if scen.name == "gait" else [])
+    allowed = ["duration_s", UNREACHABLE_KEY] + (list(GAIT_KEYS) if scen.name == "gait" else [])
     raise InputError(f"scenario.{key}", overrides[key],
                      f"a key of scenario {scen.name}: scenario.{', scenario.'.join(allowed)}")
   return scen

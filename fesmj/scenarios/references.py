@@ -312,10 +312,14 @@ class TabulatedReference:
     """The field that names the last sample's time (it sets a run's duration)."""
     return f"{self.source}: time_s ({self._where(len(self.time_s) - 1)})"
 
+  def rate_roots(self) -> np.ndarray:
+    """Times (s) between the first and last samples where the spline's slope vanishes."""
+    extremes = self._rate.roots(extrapolate=False)
+    return extremes[np.isfinite(extremes)]  # a piece with zero slope reports (start, nan)
+
   def _check_spline_range(self, lo_deg: float, hi_deg: float) -> None:
     """Refuses a spline whose extremes between the samples leave [lo_deg, hi_deg]."""
-    extremes = self._rate.roots(extrapolate=False)
-    extremes = extremes[np.isfinite(extremes)]  # a piece with zero slope reports (start, nan)
+    extremes = self.rate_roots()
     if not extremes.size:
       return
     angle = np.degrees(self._spline(extremes))
