@@ -122,7 +122,7 @@ def compare_config(config: RunConfig, *, adaptive: bool = True) -> Comparison:
     key, value = config.controller.overrides[0]
     raise InputError(f"ctrl.{key}", value, "no ctrl.* key: fesmj compare runs open loop, with "
                      "no controller (fesmj run takes ctrl.*)")
-  if config.model is not None:
+  if config.model is not None or config.model_stimulation is not None:
     key, value = config.model_setting()
     raise InputError(key, value, "no model.* setting: fesmj compare runs open loop, with no "
                      "controller or model of it (fesmj run takes model.*)")

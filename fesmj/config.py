@@ -8,8 +8,8 @@ controller (:class:`ControllerSpec`: a name and its ``ctrl.*`` settings, built b
 (:func:`split_overrides`) and validates them once; ``fesmj run``, ``compare``, ``sweep`` and
 ``render`` consume the record. :meth:`RunConfig.to_json` is its serialisation (the ``run`` entry
 of ``config.json``) and :meth:`RunConfig.from_json` reads it back: ``fesmj run --config
-config.json`` (:func:`read_config_json`) reproduces the run bit for bit (tested), or refuses a
-config.json with a key missing, of another command or of a newer fesmj.
+config.json`` (:func:`fesmj.cli.run.read_config_json`) reproduces the run bit for bit
+(tested), or refuses a config.json with a key missing, of another command or of a newer fesmj.
 
 The loop's profile (``--profile``, :mod:`fesmj.profiles`) is a set of dotted settings applied
 before the user's; the sensor (``sensor.*``, :class:`fesmj.sensors.SensorParams`) and its noise
@@ -30,15 +30,18 @@ import dataclasses
 from typing import Any, Mapping
 
 from fesmj import user_code
-from fesmj.version import check_written_by
 from fesmj.errors import InputError
 from fesmj.plant.params import PlantParams
 
 __all__ = ["split_overrides", "RunConfig", "ControllerSpec",
-           "ScenarioSpec", "SolverOptions", "KnownPatient", "SECTIONS", "read_config_json"]
+           "ScenarioSpec", "SolverOptions", "KnownPatient", "SECTIONS", "MODEL_STIM_KEYS"]
 
 #: The ``--set`` sections that are not plant fields.
 SECTIONS = ("stim", "scenario", "ctrl", "sensor", "model")
+#: The stimulation fields a controller's model may assume otherwise than the run
+#: (``model.stim.*``): the muscle's response (recruitment, chemical input), not the device.
+MODEL_STIM_KEYS = ("threshold_charge_uc", "saturation_charge_uc", "recruitment",
+                   "contraction_rate_per_s", "relaxation_rate_per_s", "pulse_active_s")
 
 
 def split_overrides(overrides: Mapping[str, Any],
@@ -141,6 +144,9 @@ class RunConfig:
   #: PlantParams the controller's model uses: the plant's with the ``model.*`` settings (None:
   #: no such setting, the controller's model is the plant).
   model: Any = None
+  #: StimulationParams the controller's model assumes: the run's with the ``model.stim.*``
+  #: settings (None: no such setting; :data:`MODEL_STIM_KEYS` may be set).
+  model_stimulation: Any = None
   #: What a study tells the controller the patient is (:class:`KnownPatient`; None: the run's
   #: plant, with the ``model.*`` settings, and stimulation). A sweep sets the nominal knee and
   #: stimulation, so that a drawn parameter is the patient's and never the controller's.
@@ -161,7 +167,8 @@ class RunConfig:
             seed: int = 0) -> "RunConfig":
     """The configuration of dotted overrides (``--set``) split by section once: plant fields,
     ``stim.*``, ``scenario.*``, ``ctrl.*``, ``sensor.*``, ``model.*`` (plant fields of the
-    controller's model, :attr:`model`); a ``preset``'s settings come first,
+    controller's model, :attr:`model`, and ``model.stim.*``, the stimulation it assumes,
+    :attr:`model_stimulation`); a ``preset``'s settings come first,
     then a ``profile``'s. ``preset`` None: the profile's preset, else ``paper``.
     The plant, the stimulator and the sensor are resolved and validated here; the controller
     and scenario settings when they are built."""
@@ -191,15 +198,29 @@ class RunConfig:
                          f"a readable CSV file ({err.strerror})") from None
       reference_csv = str(path.resolve())
     plant = plant_params(preset, plant_over)
-    model = None
+    model = model_stim = None
+    stimulation = StimulationParams().with_overrides(stim_over)
+    model_stim_over = {k[len("stim."):]: v for k, v in model_over.items() if k.startswith("stim.")}
+    model_over = {k: v for k, v in model_over.items() if not k.startswith("stim.")}
+    for key in model_stim_over:
+      if key not in MODEL_STIM_KEYS:
+        raise InputError(f"model.stim.{key}", model_stim_over[key], "a field of the muscle's "
+                         "response to stimulation the controller's model assumes: "
+                         f"model.stim.{', model.stim.'.join(MODEL_STIM_KEYS)} (the device, its "
+                         "limits and timing are the run's: a controller knows its stimulator)")
+    if model_stim_over:
+      try:
+        model_stim = stimulation.with_overrides(model_stim_over)
+      except InputError as err:  # name the model.stim.* key, not the field it would set
+        raise InputError(f"model.stim.{str(err.field).rpartition('.')[2]}", err.value,
+                         err.allowed) from None
     if model_over:
       try:
         model = plant.with_overrides(model_over)
       except InputError as err:  # name the model.* key, not the plant field it would set
         raise InputError(f"model.{err.field}" if not str(err.field).startswith("model.")
                          else err.field, err.value, err.allowed) from None
-    return cls(preset=preset, plant=plant,
-               stimulation=StimulationParams().with_overrides(stim_over),
+    return cls(preset=preset, plant=plant, stimulation=stimulation,
                controller=ControllerSpec(controller, _pairs(ctrl_over),
                                          *(user_code.source_of("--controller", controller)
                                            if user_code.is_spec(controller) else (None, None))),
@@ -207,7 +228,8 @@ class RunConfig:
                                      digest),
                solver=solver, overrides=_pairs(overrides),
                sensor=SensorParams().with_overrides(sensor_over), seed=seed, profile=profile,
-               preset_file=preset_file, preset_sha256=preset_sha256, model=model)
+               preset_file=preset_file, preset_sha256=preset_sha256, model=model,
+               model_stimulation=model_stim)
 
   def model_setting(self) -> tuple[str, str]:
     """The first ``model.*`` setting (key, value) to name in an error: the user's, else a
@@ -246,6 +268,8 @@ class RunConfig:
                 **({} if self.preset_file is None else dict(
                     preset_file=self.preset_file, preset_sha256=self.preset_sha256)),
                 **({} if self.model is None else dict(model=plain(self.model))),
+                **({} if self.model_stimulation is None
+                   else dict(model_stimulation=plain(self.model_stimulation))),
                 **({} if self.known is None
                    else dict(known=dict(plant=plain(self.known.plant),
                                         stimulation=plain(self.known.stimulation)))))
@@ -260,7 +284,8 @@ class RunConfig:
     from fesmj.records import from_plain
     from fesmj.sensors import SensorParams
     from fesmj.stimulator import StimulationParams
-    _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model", "known"))
+    _check_keys(data, "run", _RUN_KEYS, ("preset_file", "preset_sha256", "model",
+                                         "model_stimulation", "known"))
     if "known" in data:
       _check_keys(data["known"], "run.known", ("plant", "stimulation"))
     ctrl, scen = data["controller"], data["scenario"]
@@ -309,6 +334,10 @@ class RunConfig:
                  model=(None if data.get("model") is None
                         else from_plain(PlantParams(), data["model"], complete=True,
                                         where="config.json run.model")),
+                 model_stimulation=(None if data.get("model_stimulation") is None
+                                    else from_plain(StimulationParams(),
+                                                    data["model_stimulation"], complete=True,
+                                                    where="config.json run.model_stimulation")),
                  known=(None if data.get("known") is None else KnownPatient(
                      from_plain(PlantParams(), data["known"]["plant"], complete=True,
                                 where="config.json run.known.plant"),
@@ -350,38 +379,6 @@ def _check_record_every(value: Any) -> None:
     raise InputError("config.json run.solver.record_every", value,
                      f"a whole number of physics steps from 1 to {MAX_PHYSICS_STEPS:,} (the most "
                      "one run takes)")
-
-
-def read_config_json(path: str) -> "RunConfig":
-  """The run record of a ``config.json`` that ``fesmj run --out`` wrote (``fesmj run --config
-  PATH``). Refused, in one line naming what: a file that is not one; a config.json of another
-  command (``fesmj optimal``'s replay of an optimised sequence, ``fesmj compare``'s): the
-  record would run its closed-loop controller instead, so the line says what to run; one that
-  a newer fesmj wrote (it may record what this version does not rerun as it ran); and any key
-  missing or wrong (:meth:`RunConfig.from_json`)."""
-  import json
-  import shlex
-  try:
-    with open(path, encoding="utf-8") as f:
-      data = json.load(f)
-  except (OSError, ValueError) as err:
-    raise InputError("--config", path, f"a config.json written by fesmj run --out ({err})") \
-        from None
-  if not isinstance(data, dict) or not isinstance(data.get("run"), dict):
-    raise InputError("--config", path, "a config.json with a 'run' entry, as fesmj run --out "
-                     "writes")
-  command = data.get("command")
-  if "sequence" in data or not (isinstance(command, list) and command[:2] == ["fesmj", "run"]):
-    rerun = (shlex.join(command) if isinstance(command, list)
-             and all(isinstance(c, str) for c in command) else "the command that wrote it")
-    what = ("fesmj optimal's open-loop replay of an optimised sequence, which --config would "
-            "not replay (it would run the record's closed-loop controller)"
-            if "sequence" in data or data.get("controller") == "optimal"
-            else f"{' '.join(rerun.split()[:2])}'s, not fesmj run's")
-    raise InputError("--config", path, f"the config.json of a fesmj run: this one is {what}; "
-                     f"rerun it with: {rerun}")
-  check_written_by(data.get("versions"), f"{path} versions.fesmj", "config.json")
-  return RunConfig.from_json(data["run"])
 
 
 #: The key under which :func:`_preset_settings` hands back a preset file's base preset.

@@ -244,7 +244,7 @@ def optimal_run(config: RunConfig, options: OptimalOptions = OptimalOptions(),
   stimulator without ``ctrl.period_s`` the control period is ``options.period_s``.
   ``guess_ma`` (n_commands, 2): the initial guess (default :attr:`OptimalOptions.
   guess_fraction`). Raises InputError (bad input), SimulationError (a replay diverged)."""
-  if config.model is not None:
+  if config.model is not None or config.model_stimulation is not None:
     key, value = config.model_setting()
     raise InputError(key, value, "no model.* setting with fesmj optimal: the limit is found "
                      "on the plant itself (model.* is a controller's model, for fesmj run)")

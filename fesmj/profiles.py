@@ -69,8 +69,10 @@ PROFILES: dict[str, Profile] = {
                                             "difference: the raw difference of a quantised "
                                             "angle is too noisy to feed back"),
             ("quadriceps.electromechanical_delay_s", "0.031",
-             f"[literature] 31 ms at 90 deg knee flexion, {_SINCLAIR}; the knee works near 90 "
-             "deg in the steps scenario"),
+             f"[literature] 31 ms at 90 deg knee flexion, {_SINCLAIR}; one delay at every "
+             "angle [choice]: the physio steps (about 32-112 deg, 40 deg about its rest) stay "
+             "far above the 15 deg of the 67 ms figure; the gait's extension nears it, where "
+             "the delay would be longer (an angle-dependent delay is not modelled)"),
             ("hamstrings.electromechanical_delay_s", "0.031",
              "[choice] the quadriceps' value: no FES-evoked hamstrings figure found"),
         ),

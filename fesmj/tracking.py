@@ -281,9 +281,11 @@ def prepare_run(config: RunConfig) -> PreparedRun:
   if config.known is not None:
     model, known_stim = config.known.plant, config.known.stimulation
   else:
-    model, known_stim = (plant.params if config.model is None else config.model), stim
+    model = plant.params if config.model is None else config.model
+    known_stim = stim if config.model_stimulation is None else config.model_stimulation
   ctrl = make_run_controller(controller, ctrl_over, scen, known_stim, model)
-  if config.known is None and config.model is not None and not uses_plant_model(ctrl):
+  if config.known is None and (config.model is not None or config.model_stimulation is not None
+                               ) and not uses_plant_model(ctrl):
     key, value = config.model_setting()
     with_model = ", ".join(n for n, c in controllers.CONTROLLERS.items()
                            if c.needs_model)

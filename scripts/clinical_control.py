@@ -143,6 +143,11 @@ def add_limits(results: dict, study: dict) -> None:
       # IPOPT's status beside the limit: one it did not converge to is only an upper bound
       converged[f"clinical|{scenario}"] = dict(converged=bool(case["optimal"]["converged"]),
                                                status=case["optimal"]["ipopt_status"])
+      # what the replay drifts by: the optimum is replayed open loop, so the replay is an
+      # upper bound wherever a feedback controller beats it
+      results.setdefault("optimal_replay", {})[f"clinical|{scenario}"] = dict(
+          predicted_rms_deg=float(case["optimal"]["predicted_rms_error_deg"]),
+          deviation_max_deg=float(case["optimal"]["replay_deviation_max_deg"]))
   for entry in results["runs"]:
     best = results["optimal_rms_deg"].get(f"{entry['loop']}|{entry['scenario']}")
     if best and "metrics" in entry:
@@ -416,6 +421,16 @@ def findings(results: dict) -> str:
               f"the limit; over it, each {UNCONVERGED_RATIO}")
       lines.append(f"- `{scenario}`, clinical (physio knee): the physical limit (`fesmj "
                    f"optimal`, replayed) {what}: {cells}")
+      below = [r["controller"] for r in rows if r["metrics"]["ratio_to_limit"] < 1.0]
+      replay = results.get("optimal_replay", {}).get(f"clinical|{scenario}")
+      if below and replay:
+        names = ", ".join(f"`{c}`" for c in below)
+        lines.append(f"- `{scenario}`, clinical (physio knee): {names} beats the replayed "
+                     f"optimum: the optimum is replayed open loop, and its "
+                     f"replay drifts from the optimiser's own prediction "
+                     f"({replay['predicted_rms_deg']:.2f}° RMS) by up to "
+                     f"{replay['deviation_max_deg']:.1f}°, so here the replay is only an upper "
+                     "bound on the limit")
       if scenario == "gait" and rows:
         top = min(rows, key=lambda r: r["metrics"]["ratio_to_limit"])
         m = top["metrics"]

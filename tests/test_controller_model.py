@@ -96,3 +96,38 @@ def test_model_settings_are_refused_where_no_controller_has_a_model(tmp_path):
       "model.quadriceps.max_force_n": {"value": "300", "source": "[fit] a test"}}}))
   with pytest.raises(InputError, match=r"settings\.model\.quadriceps\.max_force_n"):
     load_preset_file(str(path))
+
+
+def test_model_stim_settings_change_the_stimulation_the_controller_assumes_and_not_the_run():
+  # Distinct values in every slot the twin reads of the stimulation (issue 26, item 2).
+  over = {"model.stim.threshold_charge_uc": "7.25", "model.stim.saturation_charge_uc": "41.5",
+          "model.stim.contraction_rate_per_s": "27.5", "model.stim.relaxation_rate_per_s": "13.5",
+          "model.stim.pulse_active_s": "0.0135", "model.stim.recruitment": "smoothstep"}
+  config = RunConfig.parse(over, **GAIT)
+  plain = RunConfig.parse({}, **GAIT)
+  assert config.stimulation == plain.stimulation and config.model is None
+  prepared = prepare_run(config)
+  assert prepared.stim == plain.stimulation  # the run's device delivers as before
+  twin = prepared.controller.predictor
+  assert twin.stage[2:] == (0.0135, 27.5, 13.5, 7.25, 41.5, True)
+  assert twin.stage[0] == plain.stimulation.pulse_width_us  # the device's, not the model's
+  again = RunConfig.from_json(config.to_json())
+  assert again == config and again.model_stimulation.threshold_charge_uc == 7.25
+
+
+@pytest.mark.parametrize("key, value, says", [
+    ("model.stim.device", "rehamove3", "a controller knows its stimulator"),
+    ("model.stim.max_current_ma", "90", "model.stim.threshold_charge_uc"),
+    ("model.stim.threshold_charge_uc", "-1", ">= 0"),
+])
+def test_a_model_stim_setting_outside_the_muscles_response_is_refused_naming_it(key, value,
+                                                                                 says):
+  with pytest.raises(InputError) as err:
+    RunConfig.parse({key: value}, **GAIT)
+  assert err.value.field == key and says in str(err.value)
+
+
+def test_model_stim_settings_are_refused_where_no_controller_has_a_model():
+  with pytest.raises(InputError, match="no model.* setting with hosm"):
+    prepare_run(RunConfig.parse({"model.stim.pulse_active_s": "0.011"}, preset=None,
+                                controller="hosm", scenario="steps", profile="clinical"))

@@ -230,7 +230,6 @@ NOT_RESULTS = {
     "docs/clinical_control.md": [
         "at 30 Hz with its 20 ms command latency",     # the clinical profile (inputs)
         "the 31 ms electromechanical delay",
-        "The 130° target",                             # the steps' reference (the task)
         "ideal loop commands every 10 ms, the runs here every 2 ms",  # the loops' periods
         "(1e-4 s RK4)",                                # the physics step
         "(in the ideal loop the first two sample every 2 ms;",  # the script's choice (an input)

@@ -183,8 +183,7 @@ _RUN_OPTIONS = (("scenario", None), ("reference", None), ("overrides", []), ("du
 
 
 def _read_config(args):
-  """The run record of ``--config FILE`` (:func:`fesmj.config.read_config_json`)."""
-  from fesmj.config import read_config_json
+  """The run record of ``--config FILE`` (:func:`read_config_json`)."""
   given = [name for name, default in _RUN_OPTIONS if getattr(args, name) != default]
   if args.controller is not None:
     given.append("controller")
@@ -192,3 +191,38 @@ def _read_config(args):
     raise InputError("--config", args.config, f"alone: it defines the whole run (also given: "
                      f"{', '.join('--' + g.replace('_', '-') for g in given)})")
   return read_config_json(args.config)
+
+
+def read_config_json(path: str):
+  """The run record of a ``config.json`` that ``fesmj run --out`` wrote (``fesmj run --config
+  PATH``). Refused, in one line naming what: a file that is not one; a config.json of another
+  command (``fesmj optimal``'s replay of an optimised sequence, ``fesmj compare``'s): the
+  record would run its closed-loop controller instead, so the line says what to run; one that
+  a newer fesmj wrote (it may record what this version does not rerun as it ran); and any key
+  missing or wrong (:meth:`fesmj.config.RunConfig.from_json`)."""
+  import json
+  import shlex
+
+  from fesmj.config import RunConfig
+  from fesmj.version import check_written_by
+  try:
+    with open(path, encoding="utf-8") as f:
+      data = json.load(f)
+  except (OSError, ValueError) as err:
+    raise InputError("--config", path, f"a config.json written by fesmj run --out ({err})") \
+        from None
+  if not isinstance(data, dict) or not isinstance(data.get("run"), dict):
+    raise InputError("--config", path, "a config.json with a 'run' entry, as fesmj run --out "
+                     "writes")
+  command = data.get("command")
+  if "sequence" in data or not (isinstance(command, list) and command[:2] == ["fesmj", "run"]):
+    rerun = (shlex.join(command) if isinstance(command, list)
+             and all(isinstance(c, str) for c in command) else "the command that wrote it")
+    what = ("fesmj optimal's open-loop replay of an optimised sequence, which --config would "
+            "not replay (it would run the record's closed-loop controller)"
+            if "sequence" in data or data.get("controller") == "optimal"
+            else f"{' '.join(rerun.split()[:2])}'s, not fesmj run's")
+    raise InputError("--config", path, f"the config.json of a fesmj run: this one is {what}; "
+                     f"rerun it with: {rerun}")
+  check_written_by(data.get("versions"), f"{path} versions.fesmj", "config.json")
+  return RunConfig.from_json(data["run"])

@@ -61,8 +61,9 @@ def angle_extremes_deg(reference, duration_s: float) -> tuple[tuple[float, float
 
 
 def check_reachable(scen: TrackingScenario, knee_reach) -> None:
-  """Refuses a reference that leaves the knee's reachable range (a :class:`fesmj.reach.Reach`) in one
-  line naming the angle, its time and the range; ``scenario.unreachable=run`` runs it anyway."""
+  """Refuses a reference that leaves the knee's reachable range (``knee_reach``, a
+  :class:`fesmj.reach.Reach`) in one line naming the angle, its time and the range;
+  ``scenario.unreachable=run`` runs it anyway."""
   (t_lo, low), (t_hi, high) = angle_extremes_deg(scen.reference, scen.duration_s)
   r = knee_reach
   for t, angle in ((t_lo, low), (t_hi, high)):

@@ -88,7 +88,8 @@ def _run_config(cfg: "SweepConfig", values: dict[str, float] | None = None):
   # The controller knows the nominal patient, never the drawn one (class docstring).
   nominal = config if not values else parse(None)
   known = KnownPatient(plant=nominal.plant if nominal.model is None else nominal.model,
-                       stimulation=nominal.stimulation)
+                       stimulation=(nominal.stimulation if nominal.model_stimulation is None
+                                    else nominal.model_stimulation))
   return dataclasses.replace(config, known=known)
 
 
