@@ -56,6 +56,8 @@ NOT_RESULTS = {
         "(whose rest is 90°)",                        # the paper's rest (MODEL.md section 1)
         "exactly 90° on the paper's knee",            # the same
         "| 12 s |",                                   # scenario durations (inputs)
+        "| 30 s |",
+        "three components at 0.05, 0.13 and 0.21 Hz, within 30° of the rest",  # its definition
         "knee flexion (+12°",                         # the gait's offset [choice]
         "5 strides after a 2.5 s entry from rest",    # the gait scenario's defaults
         "(which must be after 0 s)",

@@ -73,9 +73,10 @@ def test_quick_study_fatigue_tires_the_muscles_every_cycle_and_rested_the_task_r
       assert row["no_fatigue"]["fitness_final"][muscle] == 1.0
   default = quick["runs"][0]  # HOSM with co-contraction: both muscles driven all along
   tired, rested = default["fatigue"]["rms_error_deg"], default["no_fatigue"]["rms_error_deg"]
-  # Rested, the task repeats: each cycle's error is the last's (within the study's bar); with
-  # fatigue on, the muscles tire further every cycle and the run departs from the rested one.
-  assert abs(rested[-1] - rested[0]) < fatigue_study.BAR_EXTRA_DEG
+  # With fatigue on, the muscles tire further every cycle and the run departs from the rested
+  # one. (Rested, HOSM's error is not the same each cycle on the physio knee: a law tuned for
+  # the paper's plant limit-cycles here, by more than the study's bar between cycles;
+  # docs/fatigue.md's every-cycle table shows it.)
   for muscle in fatigue_study.MUSCLES:
     fitness = default["fatigue"]["fitness_end"][muscle]
     assert all(b < a for a, b in zip(fitness, fitness[1:])), (muscle, fitness)

@@ -186,18 +186,18 @@ def test_clinical_steps_bar_on_the_loop_alone():
 
 
 @pytest.mark.slow
-def test_clinical_steps_physio_meets_the_bar_where_the_knee_can():
-  # fesmj run steps --profile clinical (physio knee, MuJoCo): the 130 deg hold is beyond the
-  # physio hamstrings (fully recruited they hold about 127 deg, falling as they fatigue), so
-  # there the law must be at its bound; every other step settles and hold meets the bar.
+def test_clinical_steps_physio_meet_the_whole_step_bar():
+  # fesmj run steps --profile clinical (physio knee, MuJoCo): the steps are 40 deg about the
+  # knee's rest (issue 26, item 4), both inside what its muscles hold, so every step settles
+  # and every hold meets the bar (the paper's 130 deg, beyond the physio hamstrings, is gone).
   run = run_tracking("steps", controller="implicit_smc", profile="clinical")
   m = run.metrics
-  assert all(t is not None and t <= BAR_SETTLE_S for t in m["settle_time_s"][1:])
-  assert max(m["hold_rms_error_deg"][2:]) <= BAR_HOLD_RMS_DEG
-  t = run.sim.time_s
-  held = (t >= 2.5) & (t < 3.7)  # the hold's last 1.5 s, before the preview of the next step
-  assert np.all(run.control[held] == -1.0)  # full hamstrings
-  assert run.sim.angle_deg[held].max() < 128.0
+  assert len(m["settle_time_s"]) == 4
+  assert all(t is not None and t <= BAR_SETTLE_S for t in m["settle_time_s"])
+  assert max(m["hold_rms_error_deg"]) <= BAR_HOLD_RMS_DEG
+  assert m["clipped_commands"] == 0 and m["mujoco_warnings"] == {}
+  ref = run.scenario.reference
+  assert max(a for _, _, a in ref.holds) < 129.0  # below what the hamstrings hold
 
 
 @pytest.mark.slow

@@ -122,18 +122,6 @@ def test_the_clinical_steps_on_physio_are_40_deg_about_its_rest_from_rest():
   assert prepared.plant.params.hamstrings.max_force_n == 400.0  # its sourced value, kept
 
 
-@pytest.mark.slow
-def test_the_clinical_steps_on_physio_meet_the_step_bar_slow():
-  from fesmj.metrics import BAR_HOLD_RMS_DEG, BAR_SETTLE_S
-  from fesmj.tracking import run_tracking
-  run = run_tracking("steps", controller="implicit_smc", profile="clinical",
-                     progress=False)
-  m = run.metrics
-  assert all(s is not None and s <= BAR_SETTLE_S for s in m["settle_time_s"])
-  assert all(h <= BAR_HOLD_RMS_DEG for h in m["hold_rms_error_deg"])
-  assert m["clipped_commands"] == 0 and m["mujoco_warnings"] == {}
-
-
 def test_a_reference_the_knee_cannot_hold_is_one_line_and_exit_2(tmp_path, capsys):
   csv = tmp_path / "far.csv"
   csv.write_text("time_s,angle_deg\n0,72\n1,100\n2,135\n3,72\n")

@@ -12,9 +12,12 @@ Scenarios (:data:`SCENARIOS`, ``fesmj run SCENARIO``):
   scenario may start the controller from ``ctrl.*`` settings; it never builds one).
 - ``gait``: Winter's knee flexion (Fig. 9) at natural cadence, 5 strides after a 2 s entry from
   rest (``rest_deg``); ``scenario.time_scale`` slows it down.
+- ``multisine``: a slow multisine of three components within 30 deg of the rest, entered from
+  rest, 30 s (:mod:`fesmj.scenarios.multisine`); ``scenario.amplitude_deg`` changes its reach.
 - ``reference``: any reference from a CSV file (``--reference FILE``).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.scenarios.references`.
+May use: :mod:`fesmj.errors`, :mod:`fesmj.records`, :mod:`fesmj.scenarios.references`,
+:mod:`fesmj.scenarios.multisine`.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import Any, Callable, Mapping
 
 from fesmj.errors import InputError
 from fesmj.records import parse_decimal
+from fesmj.scenarios.multisine import MultisineReference
 from fesmj.scenarios.references import GaitReference, StepReference, load_reference_csv
 
 __all__ = ["TrackingScenario", "SCENARIOS", "DEFAULT_SCENARIO", "get_scenario",
@@ -89,6 +93,17 @@ def _gait(reference: GaitReference) -> TrackingScenario:
       evaluation_start_s=reference.gait_start_s + reference.stride_s)
 
 
+def _multisine(reference: MultisineReference) -> TrackingScenario:
+  return TrackingScenario(
+      name="multisine",
+      description=f"a slow multisine within {reference.amplitude_deg:g} deg of the rest "
+                  f"({reference.rest_deg:.4g} deg), components at "
+                  f"{', '.join(f'{f:g}' for f in reference.frequencies_hz)} Hz, entered from "
+                  "rest",
+      reference=reference, duration_s=reference.duration_s,
+      evaluation_start_s=reference.evaluation_start_s)
+
+
 #: Each scenario made for a knee resting at ``rest_deg`` (deg; default the paper's 90).
 SCENARIOS: dict[str, Callable[..., TrackingScenario]] = {
     "steps": lambda rest_deg=PAPER_REST_DEG: _steps(
@@ -97,6 +112,8 @@ SCENARIOS: dict[str, Callable[..., TrackingScenario]] = {
     "onoff": lambda rest_deg=PAPER_REST_DEG: _steps(
         "onoff", "paper Fig. 8: the steps with xi_q = xi_h = 0 (On-Off)", 0.0, rest_deg),
     "gait": lambda rest_deg=PAPER_REST_DEG: _gait(GaitReference(rest_deg=rest_deg)),
+    "multisine": lambda rest_deg=PAPER_REST_DEG: _multisine(
+        MultisineReference(rest_deg=rest_deg)),
 }
 DEFAULT_SCENARIO = "steps"
 GAIT_KEYS = ("time_scale", "strides", "offset_deg")
@@ -114,8 +131,9 @@ def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *
   a knee resting at ``rest_deg`` (deg: the steps are about it, the gait enters from it).
 
   Overrides (keys without the prefix): ``duration_s`` for any scenario; ``time_scale``,
-  ``strides`` and ``offset_deg`` for ``gait``; ``unreachable`` is not the scenario's (the run
-  reads it, :data:`UNREACHABLE_KEY`) and is ignored here.
+  ``strides`` and ``offset_deg`` for ``gait``; ``amplitude_deg`` for ``multisine``;
+  ``unreachable`` is not the scenario's (the run reads it, :data:`UNREACHABLE_KEY`) and is
+  ignored here.
   """
   overrides = dict(overrides or {})
   if reference_csv is not None:
@@ -141,6 +159,9 @@ def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *
           gait[key] = _number(f"scenario.{key}", raw, integer=(key == "strides"))
       scen = (_gait(GaitReference(**gait, rest_deg=rest_deg)) if gait
               else SCENARIOS[name](rest_deg))
+    elif name == "multisine" and "amplitude_deg" in overrides:
+      amplitude = _number("scenario.amplitude_deg", overrides.pop("amplitude_deg"))
+      scen = _multisine(MultisineReference(rest_deg=rest_deg, amplitude_deg=amplitude))
     else:
       scen = SCENARIOS[name](rest_deg)
   if "duration_s" in overrides:
@@ -150,6 +171,7 @@ def get_scenario(name: str | None, overrides: Mapping[str, Any] | None = None, *
   if overrides:
     key = next(iter(overrides))
     allowed = ["duration_s", UNREACHABLE_KEY] + (list(GAIT_KEYS) if scen.name == "gait" else [])
+    allowed += ["amplitude_deg"] if scen.name == "multisine" else []
     raise InputError(f"scenario.{key}", overrides[key],
                      f"a key of scenario {scen.name}: scenario.{', scenario.'.join(allowed)}")
   return scen

@@ -31,7 +31,7 @@ from fesmj.records import parse_decimal
 
 __all__ = ["Reference", "StepReference", "GaitReference", "TabulatedReference",
            "winter_knee_flexion", "GaitFit", "fit_gait", "load_reference_csv",
-           "MAX_REFERENCE_ROWS"]
+           "MAX_REFERENCE_ROWS", "smoothstep5"]
 
 #: Most rows (blank ones included) a reference CSV may have after its header [choice]: a sample
 #: every 0.2 ms over the longest run fesmj takes (200 s, fesmj.loop.results.MAX_PHYSICS_STEPS at
@@ -177,7 +177,7 @@ def fit_gait(cutoff_hz: float = 6.0) -> GaitFit:
                  cutoff_hz=cutoff_hz)
 
 
-def _smoothstep5(x: float) -> tuple[float, float]:
+def smoothstep5(x: float) -> tuple[float, float]:
   """Quintic blend w(x) = 10x^3 - 15x^4 + 6x^5 on [0, 1] and dw/dx (zero slope and curvature at
   both ends)."""
   if x <= 0.0:
@@ -236,7 +236,7 @@ class GaitReference:
     phase = (time_s - self.rest_s) / self.time_scale
     gait = fit.angle_deg(phase) + self.offset_deg
     gait_rate = fit.rate_deg_s(phase) / self.time_scale
-    w, dw = _smoothstep5((time_s - self.rest_s) / self.blend_s)
+    w, dw = smoothstep5((time_s - self.rest_s) / self.blend_s)
     angle = (1.0 - w) * self.rest_deg + w * gait
     rate = dw / self.blend_s * (gait - self.rest_deg) + w * gait_rate
     return math.radians(angle), math.radians(rate)
