@@ -392,11 +392,12 @@ def findings(results: dict) -> str:
     lines.append(f"- `gait`, {label}: {', '.join(parts)} RMS; the best earlier controller "
                  f"`{g_old['controller']}` {g_old['metrics']['rms_error_deg']:.2f}°")
   r = results["knee_reach"]
+  from fesmj.scenarios.closed_loop import STEP_AMPLITUDE_DEG as step
   lines.append(f"- physio knee in the clinical loop: rests at {r['rest_deg']:.1f}°, held from "
                f"{r['extension_deg']:.1f}° to {r['flexion_deg']:.1f}° (what each muscle holds "
                f"at {r['current_ma']:.0f} mA; `fesmj list --reach --profile clinical`): the "
-               f"steps, {r['rest_deg'] + 40:.1f}° and {r['rest_deg'] - 40:.1f}° about the rest, "
-               "lie inside it")
+               f"steps, {r['rest_deg'] + step:.1f}° and {r['rest_deg'] - step:.1f}° about the "
+               "rest, lie inside it")
   if "ideal" in loops:
     m = _run(results, "ideal", "steps", "implicit_smc")
     g = _run(results, "ideal", "gait", "implicit_smc")

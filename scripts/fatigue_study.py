@@ -46,8 +46,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # _docs_data
 from _docs_data import DATA, ROOT, machine, write_data
 
-#: The steps' hold times within one cycle [paper section IV] (s); the angles are the scenario's.
-HOLD_TIMES = ((1.0, 4.0), (6.0, 9.0))
 CYCLE_S = 12.0                  # the paper's scenario length: one cycle
 CYCLES = 12                     # 144 s [choice]: the issue's "about 3 minutes", within budget
 QUICK_CYCLES = 2
@@ -80,13 +78,13 @@ def _blend(x: np.ndarray) -> np.ndarray:
 @functools.cache
 def cycle() -> tuple[float, tuple[tuple[float, float, float], ...]]:
   """(base deg, holds (t_start s, t_end s, angle deg)) of the ``steps`` scenario on the physio
-  knee: steps of STEP_AMPLITUDE_DEG about its rest (fesmj.reach.rest_angle_deg)."""
+  knee, as fesmj run builds it: its steps about the knee's rest (fesmj.reach.rest_angle_deg)."""
   from fesmj.config import RunConfig
   from fesmj.reach import rest_angle_deg
-  from fesmj.scenarios.closed_loop import STEP_AMPLITUDE_DEG
+  from fesmj.scenarios.closed_loop import get_scenario
   rest = rest_angle_deg(RunConfig.parse(None, preset="physio").plant)
-  (a0, a1), (b0, b1) = HOLD_TIMES
-  return rest, ((a0, a1, rest + STEP_AMPLITUDE_DEG), (b0, b1, rest - STEP_AMPLITUDE_DEG))
+  steps = get_scenario("steps", rest_deg=rest).reference
+  return steps.base_deg, steps.holds
 
 
 def reference_deg(time_s: np.ndarray) -> np.ndarray:
