@@ -133,6 +133,13 @@ class ImplicitSMC(Controller):
     self.predictor.reset()
     self._command = None
 
+  def metrics(self) -> dict:
+    """With the offset-free estimate (``ctrl.disturbance_gain_per_s2`` > 0): its last value as
+    a torque (N m, flexing positive: the estimated acceleration times the model's inertia)."""
+    if self.params.disturbance_gain_per_s2 <= 0.0:
+      return {}
+    return dict(disturbance_torque_nm=self.predictor.disturbance_torque_nm)
+
   def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
     """The sample's command: the allocation of u, dithered onto the device's grid."""
     s, u = self._control(time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)

@@ -18,15 +18,16 @@ the scheme is: after sending a command the NMPC prepares the next pulse's step, 
 the twin observer's state predicted for that pulse; at the pulse it only corrects the prepared
 QP for the measured state and solves it (its ``last_feedback_s``, what the computation budget
 bounds, is that feedback phase; the whole call, preparation included, fits the period).
-``ipopt``: IPOPT's
-``max_iterations`` on the multiple-shooting problem from the same warm start, the first
-release's scheme, which takes most of the 33 ms pulse period on this machine. The real-time
-iteration's step and the fallback below are all it computes: a few milliseconds a pulse.
+``ipopt``: IPOPT's ``max_iterations`` on the multiple-shooting problem from the same warm
+start, the first release's scheme, which takes most of the 33 ms pulse period on this machine.
+The real-time iteration's step and the fallback below are all it computes: a few ms a pulse.
 
 Estimation: the twin observer of ``implicit_smc`` (:class:`controllers.twin_predictor.
 TwinPredictor`: the exact twin, not the smoothed prediction model, driven by the commands sent
 as the loop delivers them and corrected by the measured angle's residual, gains
-:class:`~controllers.twin_predictor.ObserverParams`) gives the state each solve starts from.
+:class:`~controllers.twin_predictor.ObserverParams`) gives the state each solve starts from,
+and with ``ctrl.disturbance_gain_per_s2`` > 0 its offset-free disturbance, which the plan's model
+then carries over the horizon (:attr:`fesmj.optimal.ShootingProblem.disturbance`).
 Where a solve's currents, rolled through the smoothed model from that state, predict a larger
 objective over the horizon than the warm start (the last plan shifted by a pulse) does, the warm
 start is kept: a solve stopped at its iteration limit can be worse than where it began
@@ -206,8 +207,7 @@ class NMPC(Controller):
 
   name = "nmpc"
   params_type = NMPCParams
-  #: make_controller passes the reference, the plant and the stimulation.
-  needs_model = True
+  needs_model = True  # make_controller passes the reference, the plant and the stimulation
   default_budget_s = 1.0 / 90.0
   default_budget_source = (
       "[choice] a third of the RehaStim 2's 33 ms pulse period (1/90 s): with its 20 ms command "
@@ -280,7 +280,8 @@ class NMPC(Controller):
         max_iterations=int(params.max_iterations),
         period_s=np.full(self._n_commands, period_s),
         ipopt_options=dict(warm_start_init_point="yes", mu_init=1e-4, tol=1e-6,
-                           acceptable_tol=1e-4, acceptable_iter=2))
+                           acceptable_tol=1e-4, acceptable_iter=2),
+        disturbance=params.disturbance_gain_per_s2 > 0.0)
     self.rti = (GaussNewtonStep(self.problem, params.rti_damping)
                 if params.scheme is NMPCScheme.RTI else None)
 
@@ -329,6 +330,8 @@ class NMPC(Controller):
     # The solve's initial state: the twin observer's (module docstring, estimation).
     self.predictor.observe(time_s, angle_rad, velocity_rad_s)
     x = self.predictor.x.copy()
+    # The offset-free estimate the plan is made under (0 without: ctrl.disturbance_gain_per_s2).
+    accel = self.predictor.disturbance_rad_s2
     prepared = self._prepared
     self._prepared = None
     ref = self._reference_deg(time_s)
@@ -336,22 +339,22 @@ class NMPC(Controller):
       _, guess, step = prepared
     else:  # the first pulse, or one off the grid: prepared here, at the measured state
       guess = self._guess()
-      step = self.rti.prepare(x, guess, ref) if self.rti is not None else None
+      step = self.rti.prepare(x, guess, ref, accel) if self.rti is not None else None
     # Keep the warm start where the step predicts worse, or nothing finite (module docstring);
     # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
     # two objectives within round-off of each other keep the step, whatever their last bits.
-    kept = self.problem.objective(x, guess, ref)
+    kept = self.problem.objective(x, guess, ref, accel)
 
     def better(candidate) -> bool:
-      solved = self.problem.objective(x, candidate, ref)
+      solved = self.problem.objective(x, candidate, ref, accel)
       return solved <= kept + FALLBACK_MARGIN * abs(kept)
     if self.rti is not None:
       # One Gauss-Newton step from the shifted plan; a step predicted worse is taken again
       # with more damping (Levenberg-Marquardt: RTI_RETRY_DAMPING), on the same linearisation.
-      plan = next((p for p in self.rti.feedback(step, x, ref, RTI_RETRY_DAMPING)
+      plan = next((p for p in self.rti.feedback(step, x, ref, RTI_RETRY_DAMPING, accel)
                    if better(p)), None)
     else:
-      solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers)
+      solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers, accel=accel)
       self.unconverged += not solution.success
       plan = solution.currents_ma.copy()
       if not better(plan):
@@ -376,7 +379,8 @@ class NMPC(Controller):
       x_next, _ = self.predictor.predict(t_next)
       guess_next = self._guess()
       self._prepared = (t_next, guess_next,
-                        self.rti.prepare(x_next, guess_next, self._reference_deg(t_next)))
+                        self.rti.prepare(x_next, guess_next, self._reference_deg(t_next),
+                                         self.predictor.disturbance_rad_s2))
     self.solve_times_s.append(time.perf_counter() - started)
     return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
                               pulse_width_us=self.stim.pulse_width_us)
@@ -386,7 +390,9 @@ class NMPC(Controller):
     the solves IPOPT did not converge in its iterations (None for the real-time iteration,
     one step by design) and those whose plan was not kept."""
     t = np.array(self.solve_times_s)
-    return dict(nmpc_scheme=self.params.scheme.value,
+    estimate = ({} if self.params.disturbance_gain_per_s2 <= 0.0 else
+                dict(disturbance_torque_nm=self.predictor.disturbance_torque_nm))
+    return dict(**estimate, nmpc_scheme=self.params.scheme.value,
                 solve_time_max_s=float(t.max()) if len(t) else 0.0,
                 solve_time_median_s=float(np.median(t)) if len(t) else 0.0,
                 missed_deadlines=int(np.sum(t > self.period_s)), solves=int(len(t)),

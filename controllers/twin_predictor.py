@@ -36,7 +36,7 @@ import math
 import numpy as np
 
 from fesmj.errors import InputError
-from fesmj.layouts import N_STATE, OMEGA, THETA, pack_plant
+from fesmj.layouts import INERTIA, N_STATE, OMEGA, THETA, pack_plant
 from fesmj.plant.params import PlantParams
 from fesmj.records import documented, quantity, validate_fields
 from fesmj.stimulator import StimulationMode, StimulationParams
@@ -84,11 +84,17 @@ def _inputs(t, step, times, cur, delay, stage, release):
   return u_c, alpha
 
 
-def roll(x0, t0, t1, h, commands, delays, stage, releases, p, out):
+def roll(x0, t0, t1, h, commands, delays, stage, releases, p, accel, out):
   """Integrates the twin from x0 at t0 to t1 (steps of about h, inputs held over each step)
   under the ``commands`` (times s, I_q mA, I_h mA), each muscle feeling them its ``delays``
-  (s, s) later through the ``stage`` and its ``releases`` entry of :func:`_inputs`, and writes
-  the final state into ``out`` (N_STATE,); returns the angular acceleration (rad/s^2) at t1."""
+  (s, s) later through the ``stage`` and its ``releases`` entry of :func:`_inputs`, with a
+  constant angular acceleration ``accel`` (rad/s^2: the estimated disturbance torque over the
+  inertia, :meth:`TwinPredictor.observe`) added to the knee's, and writes the final state into
+  ``out`` (N_STATE,); returns the angular acceleration (rad/s^2) at t1.
+
+  The disturbance enters by Strang splitting (Strang 1968, SIAM J. Numer. Anal. 5:506): half
+  its velocity kick, the twin's RK4 step, the other half, second order in the step as RK4's
+  coupling to it is; with ``accel`` 0 the step is the twin's RK4 step exactly (no kick)."""
   times, cur_q, cur_h = commands
   delay_q, delay_h = delays
   release_q, release_h = releases
@@ -100,12 +106,17 @@ def roll(x0, t0, t1, h, commands, delays, stage, releases, p, out):
     t = t0 + k * step
     uq, aq = _inputs(t, step, times, cur_q, delay_q, stage, release_q)
     uh, ah = _inputs(t, step, times, cur_h, delay_h, stage, release_h)
+    if accel != 0.0:
+      out[OMEGA] += 0.5 * step * accel
     nxt = rk4_step(out, uq, aq, uh, ah, step, p)
     for i in range(N_STATE):
       out[i] = nxt[i]
+    if accel != 0.0:
+      out[OMEGA] += 0.5 * step * accel
   uq, aq = _inputs(t1, step, times, cur_q, delay_q, stage, release_q)
   uh, ah = _inputs(t1, step, times, cur_h, delay_h, stage, release_h)
-  return rhs(out, uq, aq, uh, ah, p)[OMEGA]
+  acc = rhs(out, uq, aq, uh, ah, p)[OMEGA]
+  return acc + accel if accel != 0.0 else acc
 
 
 @documented
@@ -127,6 +138,22 @@ class ObserverParams:
       0.007, "s", lo=0.0, hi=1.0,
       source="[choice] the measured angle's age: the goniometer's 2 ms latency and half its "
              "10 ms sample period (fesmj.sensors.SENSOR_PROFILES)")
+  disturbance_gain_per_s2: float = quantity(
+      0.0, "1/s^2", lo=0.0, hi=1e4,
+      source="[choice] the residual's gain on the estimated disturbance, an angular "
+             "acceleration (torque over the model's inertia) held constant between samples: "
+             "offset-free estimation (TwinPredictor.observe). 0, the default: no estimate, the "
+             "twin as the first releases kept it (the clinical pages' figures). With the "
+             "observer's 0.3 and 3/s at 30 Hz, 10/s^2 puts the error's three poles at 0.86-0.90 "
+             "(about 0.3 s; 40/s^2 leaves the unit circle). Tried by hand on one virtual "
+             "patient of the physio knee (quadriceps F0 -15 %, hamstrings +15 %, shank mass "
+             "+15 %, inertia +20 %, damping +25 %, EMD 38/36 ms), the controller's model "
+             "nominal (twin backend, clinical profile; gain 0 / 10 / 20): implicit_smc "
+             "multisine 2.89 / 0.70 / 0.47 deg RMS, gait 12.2 / 6.8 / 7.6; nmpc multisine 3.94 "
+             "/ 0.58 deg, gait 12.4 / 7.8 / 8.9; on the exact knee the gait 1.37 / 1.44 "
+             "(implicit_smc) and 0.44 / 0.47 deg (nmpc). The gait's remainder is mostly the "
+             "inertia's error (alone: 6.1 deg with nmpc at 10), which a constant disturbance "
+             "cannot follow within a stride. Not yet tuned on a cohort: off by default")
 
   def __post_init__(self):
     validate_fields(self)
@@ -151,6 +178,8 @@ class TwinPredictor:
     period_s: the controller's sampling period (s): one command per period.
     observer_gain: the fraction of the angle residual fed back at each sample (-).
     velocity_gain_per_s: the residual's gain on the velocity (1/s).
+    disturbance_gain_per_s2: the residual's gain on the estimated disturbance (1/s^2), an
+      angular acceleration the twin adds to its own (:meth:`observe`); 0: none.
     measurement_age_s: how old the measured angle is when the controller reads it (s): the
       sensor's latency plus half its sample period; the residual compares the measurement with
       the twin's angle that long ago (stepped back along the twin's velocity).
@@ -161,7 +190,7 @@ class TwinPredictor:
 
   def __init__(self, plant: PlantParams, stim: StimulationParams, period_s: float, *,
                observer_gain: float, velocity_gain_per_s: float, measurement_age_s: float,
-               budget_s: float = 0.0):
+               budget_s: float = 0.0, disturbance_gain_per_s2: float = 0.0):
     if plant.pulse_driven_muscles and stim.mode is not StimulationMode.PULSE_TRAIN:
       raise InputError("stim.mode", stim.mode.value, "pulse_train with a pulse-driven muscle "
                        "(activation.model ding2003: its calcium follows each pulse)")
@@ -201,6 +230,7 @@ class TwinPredictor:
                   stim.recruitment.value == "smoothstep")
     self.observer_gain = float(observer_gain)
     self.velocity_gain_per_s = float(velocity_gain_per_s)
+    self.disturbance_gain_per_s2 = float(disturbance_gain_per_s2)
     self.measurement_age_s = float(measurement_age_s)
     self.history = max(2, int(math.ceil(max(self.delay_q, self.delay_h) / self.period_s)) + 2)
     self._roll = _compiled_roll()
@@ -213,7 +243,8 @@ class TwinPredictor:
     computation budget (s)."""
     return cls(plant, stim, period_s, observer_gain=gains.observer_gain,
                velocity_gain_per_s=gains.velocity_gain_per_s,
-               measurement_age_s=gains.measurement_age_s, budget_s=budget_s)
+               measurement_age_s=gains.measurement_age_s, budget_s=budget_s,
+               disturbance_gain_per_s2=gains.disturbance_gain_per_s2)
 
   def compile(self) -> None:
     """Compiles the rollout now (numba compiles a function at its first call): a controller
@@ -221,13 +252,16 @@ class TwinPredictor:
     out = np.empty(N_STATE)
     self._roll(np.zeros(N_STATE), 0.0, MODEL_STEP_S, MODEL_STEP_S,
                (np.zeros(1), np.zeros(1), np.zeros(1)), (self.delay_q, self.delay_h),
-               self.stage, self.releases, self.p, out)
+               self.stage, self.releases, self.p, 0.0, out)
 
   def reset(self) -> None:
     self.x = None
     self.time_s = 0.0
     self.sent = []  # (time s, I_q mA, I_h mA) of the recent commands, as delivered
     self.angle_rad = math.nan  # the twin's angle at the last sample, corrected (rad)
+    #: The estimated disturbance, an angular acceleration (rad/s^2) the twin adds to its own
+    #: (observe): what the model gets wrong, as a torque over its inertia.
+    self.disturbance_rad_s2 = 0.0
     self.residual = [0.0, 0.0]  # the dither's carried rounding residual per muscle (mA)
 
   def delivered(self, current_ma: float, grid: bool = True) -> float:
@@ -251,7 +285,16 @@ class TwinPredictor:
 
   def observe(self, time_s: float, angle_rad: float, velocity_rad_s: float) -> None:
     """Advances the twin to ``time_s`` under the commands sent and corrects it with the
-    measured angle. The first call starts the twin at rest at the measured angle."""
+    measured angle. The first call starts the twin at rest at the measured angle.
+
+    The correction is a Luenberger observer of the twin's angle, velocity and, with
+    ``disturbance_gain_per_s2`` > 0, a disturbance: an angular acceleration d modelled as
+    constant (d' = 0) and added to the twin's (:func:`roll`), corrected by the same residual.
+    This is the disturbance model of offset-free MPC (Muske & Badgwell 2002, J. Process Control
+    12:617-632; Pannocchia & Rawlings 2003, AIChE J. 49:426-437): whatever the model gets
+    wrong at the joint (a muscle's strength, the shank's mass, a torque) shows as a residual
+    that d integrates until the twin's angle agrees with the measurement, so that a constant
+    model error leaves no steady error in the prediction a controller acts on."""
     if self.x is None:
       self.x = np.zeros(N_STATE)  # at rest: no stiffness, force or fatigue
       self.x[THETA], self.x[OMEGA] = angle_rad, velocity_rad_s
@@ -264,7 +307,14 @@ class TwinPredictor:
     residual = angle_rad - seen
     self.x[THETA] += self.observer_gain * residual
     self.x[OMEGA] += self.velocity_gain_per_s * residual
+    self.disturbance_rad_s2 += self.disturbance_gain_per_s2 * residual
     self.angle_rad = float(self.x[THETA])
+
+  @property
+  def disturbance_torque_nm(self) -> float:
+    """The estimated disturbance as a torque on the knee (N m, flexing positive): its angular
+    acceleration times the model's inertia (the packed plant's ``body.inertia_kgm2``)."""
+    return self.disturbance_rad_s2 * float(self.p[INERTIA])
 
   def send(self, time_s: float, current_q_ma: float, current_h_ma: float) -> None:
     """Records the command sent at ``time_s`` (as the device will deliver it)."""
@@ -282,7 +332,8 @@ class TwinPredictor:
     times, cq, ch = self._arrays()
     out = np.empty(N_STATE)
     self._roll(self.x, self.time_s, time_s, MODEL_STEP_S, (times, cq, ch),
-               (self.delay_q, self.delay_h), self.stage, self.releases, self.p, out)
+               (self.delay_q, self.delay_h), self.stage, self.releases, self.p,
+               self.disturbance_rad_s2, out)
     self.x, self.time_s = out, time_s
 
   def predict(self, t1: float, held=None, x0=None, t0=None) -> tuple[np.ndarray, float]:
@@ -299,5 +350,6 @@ class TwinPredictor:
     start_x = self.x if x0 is None else x0
     start_t = self.time_s if t0 is None else t0
     acc = self._roll(start_x, start_t, t1, MODEL_STEP_S, (times, cq, ch),
-                     (self.delay_q, self.delay_h), self.stage, self.releases, self.p, out)
+                     (self.delay_q, self.delay_h), self.stage, self.releases, self.p,
+                     self.disturbance_rad_s2, out)
     return out, acc

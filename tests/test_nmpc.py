@@ -198,7 +198,7 @@ def test_the_warm_start_is_kept_only_when_a_solve_is_worse_beyond_round_off(wors
   ctrl(0.0, math.pi / 2, 0.0, math.radians(110.0), 0.0)
   calls = []
 
-  def solve_slightly_worse(x, currents, ref):
+  def solve_slightly_worse(x, currents, ref, accel=0.0):
     # The warm start's objective (asked first), then the solve's: 2.5 deg^2 and that much more.
     calls.append(currents)
     return 2.5 if len(calls) % 2 == 1 else 2.5 * (1.0 + worse_by)

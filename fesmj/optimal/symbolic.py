@@ -152,7 +152,7 @@ def _activation(release, calcium, u, p, offset, smoothing: Smoothing):
           bound * tau / (tau1 + tau2))
 
 
-def symbolic_rhs(x, inputs, p, smoothing: Smoothing):
+def symbolic_rhs(x, inputs, p, smoothing: Smoothing, accel=None):
   """dx/dt (a CasADi column of N_STATE) of the knee-muscle plant, :func:`fesmj.twin.kernel.rhs`
   with the smoothed parts of the module docstring.
 
@@ -162,6 +162,10 @@ def symbolic_rhs(x, inputs, p, smoothing: Smoothing):
       |u_ch|+, |u_ch|, the recruited fraction and whether u_ch > 0 (the fatigue's activation
       is alpha on), already smoothed by the caller.
     p: the packed plant parameters (plain floats, :func:`fesmj.layouts.pack_plant`).
+    accel: None, or an angular acceleration (rad/s^2, CasADi or a number) added to the knee's:
+      the disturbance an offset-free controller estimates (a torque over the inertia,
+      :meth:`controllers.twin_predictor.TwinPredictor.observe`); None leaves the expression the
+      twin's exactly.
   """
   v = {name: x[i] for i, name in enumerate(STATE_NAMES)}  # by name (fesmj.state)
   k_q, k_h, f_q, f_h, phi_q, phi_h = v["k_q"], v["k_h"], v["F_q"], v["F_h"], v["phi_q"], v["phi_h"]
@@ -198,24 +202,25 @@ def symbolic_rhs(x, inputs, p, smoothing: Smoothing):
             + p[MASS] * p[GRAVITY] * p[COM] * ca.cos(theta) - p[DAMPING] * omega)
   if p[PASSIVE_MOMENT] != 0.0:
     torque = torque + _passive_moment(theta, p[HIP_ANGLE], p[ANKLE_ANGLE])
-  rates = dict(k_q=dk_q, k_h=dk_h, F_q=df_q, F_h=df_h, theta=omega, omega=torque / p[INERTIA],
+  acc = torque / p[INERTIA] if accel is None else torque / p[INERTIA] + accel
+  rates = dict(k_q=dk_q, k_h=dk_h, F_q=df_q, F_h=df_h, theta=omega, omega=acc,
                phi_q=dphi_q, phi_h=dphi_h, E_q=0.0, E_h=0.0, CN_q=0.0, CN_h=0.0)
   for m in activation:
     rates[f"E_{m}"], rates[f"CN_{m}"] = activation[m][0], activation[m][1]
   return ca.vertcat(*(rates[name] for name in STATE_NAMES))
 
 
-def rk4_segment(x, inputs, p, smoothing: Smoothing, duration_s, substeps: int):
+def rk4_segment(x, inputs, p, smoothing: Smoothing, duration_s, substeps: int, accel=None):
   """The state after ``substeps`` classical RK4 steps of ``duration_s / substeps`` with the
   inputs held (MuJoCo's RK4 tableau, :func:`fesmj.twin.kernel.rk4_step`), and the list of the
-  states at the end of each substep."""
+  states at the end of each substep; ``accel`` as :func:`symbolic_rhs`'s."""
   h = duration_s / substeps
   nodes = []
   for _ in range(substeps):
-    k1 = symbolic_rhs(x, inputs, p, smoothing)
-    k2 = symbolic_rhs(x + 0.5 * h * k1, inputs, p, smoothing)
-    k3 = symbolic_rhs(x + 0.5 * h * k2, inputs, p, smoothing)
-    k4 = symbolic_rhs(x + h * k3, inputs, p, smoothing)
+    k1 = symbolic_rhs(x, inputs, p, smoothing, accel)
+    k2 = symbolic_rhs(x + 0.5 * h * k1, inputs, p, smoothing, accel)
+    k3 = symbolic_rhs(x + 0.5 * h * k2, inputs, p, smoothing, accel)
+    k4 = symbolic_rhs(x + h * k3, inputs, p, smoothing, accel)
     x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     nodes.append(x)
   return x, nodes
