@@ -134,11 +134,9 @@ class ImplicitSMC(Controller):
     self._command = None
 
   def metrics(self) -> dict:
-    """With the offset-free estimate (``ctrl.disturbance_gain_per_s2`` > 0): its last value as
-    a torque (N m, flexing positive: the estimated acceleration times the model's inertia)."""
-    if self.params.disturbance_gain_per_s2 <= 0.0:
-      return {}
-    return dict(disturbance_torque_nm=self.predictor.disturbance_torque_nm)
+    """The estimator's last values, if it has one
+    (:meth:`controllers.twin_predictor.TwinPredictor.estimate_metrics`)."""
+    return self.predictor.estimate_metrics()
 
   def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
     """The sample's command: the allocation of u, dithered onto the device's grid."""

@@ -281,7 +281,7 @@ class NMPC(Controller):
         period_s=np.full(self._n_commands, period_s),
         ipopt_options=dict(warm_start_init_point="yes", mu_init=1e-4, tol=1e-6,
                            acceptable_tol=1e-4, acceptable_iter=2),
-        disturbance=params.disturbance_gain_per_s2 > 0.0)
+        disturbance=self.predictor.estimates)
     self.rti = (GaussNewtonStep(self.problem, params.rti_damping)
                 if params.scheme is NMPCScheme.RTI else None)
 
@@ -330,8 +330,9 @@ class NMPC(Controller):
     # The solve's initial state: the twin observer's (module docstring, estimation).
     self.predictor.observe(time_s, angle_rad, velocity_rad_s)
     x = self.predictor.x.copy()
-    # The offset-free estimate the plan is made under (0 without: ctrl.disturbance_gain_per_s2).
-    accel = self.predictor.disturbance_rad_s2
+    # What the estimator says the model gets wrong, the plan's model made with it (None: no
+    # estimator, ctrl.disturbance_gain_per_s2 0 and ctrl.estimator luenberger).
+    estimate = self.predictor.estimate if self.predictor.estimates else None
     prepared = self._prepared
     self._prepared = None
     ref = self._reference_deg(time_s)
@@ -339,22 +340,23 @@ class NMPC(Controller):
       _, guess, step = prepared
     else:  # the first pulse, or one off the grid: prepared here, at the measured state
       guess = self._guess()
-      step = self.rti.prepare(x, guess, ref, accel) if self.rti is not None else None
+      step = self.rti.prepare(x, guess, ref, estimate) if self.rti is not None else None
     # Keep the warm start where the step predicts worse, or nothing finite (module docstring);
     # its duals then stay those of the plan kept. Worse by more than FALLBACK_MARGIN, relative:
     # two objectives within round-off of each other keep the step, whatever their last bits.
-    kept = self.problem.objective(x, guess, ref, accel)
+    kept = self.problem.objective(x, guess, ref, estimate)
 
     def better(candidate) -> bool:
-      solved = self.problem.objective(x, candidate, ref, accel)
+      solved = self.problem.objective(x, candidate, ref, estimate)
       return solved <= kept + FALLBACK_MARGIN * abs(kept)
     if self.rti is not None:
       # One Gauss-Newton step from the shifted plan; a step predicted worse is taken again
       # with more damping (Levenberg-Marquardt: RTI_RETRY_DAMPING), on the same linearisation.
-      plan = next((p for p in self.rti.feedback(step, x, ref, RTI_RETRY_DAMPING, accel)
+      plan = next((p for p in self.rti.feedback(step, x, ref, RTI_RETRY_DAMPING, estimate)
                    if better(p)), None)
     else:
-      solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers, accel=accel)
+      solution = self.problem.solve(x, ref, guess, multipliers=self._multipliers,
+                                    estimate=estimate)
       self.unconverged += not solution.success
       plan = solution.currents_ma.copy()
       if not better(plan):
@@ -380,7 +382,7 @@ class NMPC(Controller):
       guess_next = self._guess()
       self._prepared = (t_next, guess_next,
                         self.rti.prepare(x_next, guess_next, self._reference_deg(t_next),
-                                         self.predictor.disturbance_rad_s2))
+                                         estimate))
     self.solve_times_s.append(time.perf_counter() - started)
     return StimulationCommand(current_q_ma=i_q, current_h_ma=i_h,
                               pulse_width_us=self.stim.pulse_width_us)
@@ -390,9 +392,7 @@ class NMPC(Controller):
     the solves IPOPT did not converge in its iterations (None for the real-time iteration,
     one step by design) and those whose plan was not kept."""
     t = np.array(self.solve_times_s)
-    estimate = ({} if self.params.disturbance_gain_per_s2 <= 0.0 else
-                dict(disturbance_torque_nm=self.predictor.disturbance_torque_nm))
-    return dict(**estimate, nmpc_scheme=self.params.scheme.value,
+    return dict(**self.predictor.estimate_metrics(), nmpc_scheme=self.params.scheme.value,
                 solve_time_max_s=float(t.max()) if len(t) else 0.0,
                 solve_time_median_s=float(np.median(t)) if len(t) else 0.0,
                 missed_deadlines=int(np.sum(t > self.period_s)), solves=int(len(t)),

@@ -21,7 +21,8 @@ I > 0; alpha is :func:`fesmj.stimulator.recruited_fraction` of the delivered cur
 is integrated with the classical RK4 step of :func:`fesmj.twin.kernel.rk4_step`, compiled by
 numba (the compiled loop's own :mod:`fesmj.loop.fast_kernel`).
 
-May use: :mod:`fesmj.errors`, :mod:`fesmj.layouts`, :mod:`fesmj.loop.fast_kernel`,
+May use: :mod:`controllers.estimation`, :mod:`fesmj.errors`,
+:mod:`fesmj.layouts`, :mod:`fesmj.loop.fast_kernel`,
 :mod:`fesmj.plant.params`, :mod:`fesmj.stimulator`, :mod:`fesmj.jit`, :mod:`fesmj.records`,
 numpy.
 """
@@ -35,6 +36,8 @@ import math
 
 import numpy as np
 
+from controllers.estimation import (Estimator, JointKalman, KalmanParams, estimate_metrics,
+                                    estimate_of)
 from fesmj.errors import InputError
 from fesmj.layouts import INERTIA, N_STATE, OMEGA, THETA, pack_plant
 from fesmj.plant.params import PlantParams
@@ -121,9 +124,10 @@ def roll(x0, t0, t1, h, commands, delays, stage, releases, p, accel, out):
 
 @documented
 @dataclasses.dataclass(frozen=True)
-class ObserverParams:
-  """The twin observer's gains (:meth:`TwinPredictor.observe`), shared by the controllers that
-  keep a twin (``implicit_smc``, ``ilc``, ``nmpc``): ``ctrl.observer_gain`` etc."""
+class ObserverParams(KalmanParams):
+  """The twin observer's settings (:meth:`TwinPredictor.observe`), shared by the controllers
+  that keep a twin (``implicit_smc``, ``ilc``, ``nmpc``): ``ctrl.observer_gain`` etc.; the
+  Kalman filter's (:class:`controllers.estimation.KalmanParams`) first."""
 
   observer_gain: float = quantity(
       0.3, "-", lo=0.0, hi=1.0,
@@ -141,22 +145,21 @@ class ObserverParams:
   disturbance_gain_per_s2: float = quantity(
       0.0, "1/s^2", lo=0.0, hi=1e4,
       source="[choice] the residual's gain on the estimated disturbance, an angular "
-             "acceleration (torque over the model's inertia) held constant between samples: "
-             "offset-free estimation (TwinPredictor.observe). 0, the default: no estimate, the "
-             "twin as the first releases kept it (the clinical pages' figures). With the "
-             "observer's 0.3 and 3/s at 30 Hz, 10/s^2 puts the error's three poles at 0.86-0.90 "
-             "(about 0.3 s; 40/s^2 leaves the unit circle). Tried by hand on one virtual "
-             "patient of the physio knee (quadriceps F0 -15 %, hamstrings +15 %, shank mass "
-             "+15 %, inertia +20 %, damping +25 %, EMD 38/36 ms), the controller's model "
-             "nominal (twin backend, clinical profile; gain 0 / 10 / 20): implicit_smc "
-             "multisine 2.89 / 0.70 / 0.47 deg RMS, gait 12.2 / 6.8 / 7.6; nmpc multisine 3.94 "
-             "/ 0.58 deg, gait 12.4 / 7.8 / 8.9; on the exact knee the gait 1.37 / 1.44 "
-             "(implicit_smc) and 0.44 / 0.47 deg (nmpc). The gait's remainder is mostly the "
-             "inertia's error (alone: 6.1 deg with nmpc at 10), which a constant disturbance "
-             "cannot follow within a stride. Not yet tuned on a cohort: off by default")
+             "acceleration held constant between samples (offset-free estimation, "
+             "TwinPredictor.observe; ctrl.estimator luenberger). 0: no estimate, the first "
+             "releases' twin. 10/s^2 puts the error's poles at 0.86-0.90 with the default "
+             "gains at 30 Hz (40/s^2 leaves the unit circle); measured: controllers.estimation")
 
   def __post_init__(self):
     validate_fields(self)
+    if self.estimator is Estimator.KALMAN:
+      # The filter computes its own gains: a fixed gain set beside it would be ignored.
+      for field in ("observer_gain", "velocity_gain_per_s", "disturbance_gain_per_s2"):
+        value = getattr(self, field)
+        if value != getattr(ObserverParams, field):
+          raise InputError(f"ctrl.{field}", value,
+                           f"its default {getattr(ObserverParams, field):g} with ctrl.estimator "
+                           "kalman (the filter sets its own gains), or ctrl.estimator=luenberger")
 
 
 @functools.cache
@@ -180,6 +183,9 @@ class TwinPredictor:
     velocity_gain_per_s: the residual's gain on the velocity (1/s).
     disturbance_gain_per_s2: the residual's gain on the estimated disturbance (1/s^2), an
       angular acceleration the twin adds to its own (:meth:`observe`); 0: none.
+    kalman: with ``estimator`` kalman, the joint Kalman filter's settings
+      (:class:`controllers.estimation.KalmanParams`): it corrects the twin instead of the
+      fixed gains, and scales its muscles' strengths and its inertia.
     measurement_age_s: how old the measured angle is when the controller reads it (s): the
       sensor's latency plus half its sample period; the residual compares the measurement with
       the twin's angle that long ago (stepped back along the twin's velocity).
@@ -190,7 +196,8 @@ class TwinPredictor:
 
   def __init__(self, plant: PlantParams, stim: StimulationParams, period_s: float, *,
                observer_gain: float, velocity_gain_per_s: float, measurement_age_s: float,
-               budget_s: float = 0.0, disturbance_gain_per_s2: float = 0.0):
+               budget_s: float = 0.0, disturbance_gain_per_s2: float = 0.0,
+               kalman: KalmanParams | None = None):
     if plant.pulse_driven_muscles and stim.mode is not StimulationMode.PULSE_TRAIN:
       raise InputError("stim.mode", stim.mode.value, "pulse_train with a pulse-driven muscle "
                        "(activation.model ding2003: its calcium follows each pulse)")
@@ -204,6 +211,9 @@ class TwinPredictor:
                        f"here {stim.device.value}) with a pulse-driven muscle: the twin "
                        "predictor releases one pulse's calcium per command")
     self.p = np.array(pack_plant(plant), dtype=float)
+    self._nominal_p = self.p.copy()  # the model's own values, which the filter's scales scale
+    self.kalman = (JointKalman(kalman) if kalman is not None
+                   and kalman.estimator is Estimator.KALMAN else None)
     #: Each muscle's activation as :func:`_inputs` reads it (pulse-driven, tau_c s, R0).
     self.releases = tuple((m.activation.pulse_driven, float(m.activation.release_time_s),
                            float(m.activation.r0)) for m in (plant.quadriceps, plant.hamstrings))
@@ -244,7 +254,7 @@ class TwinPredictor:
     return cls(plant, stim, period_s, observer_gain=gains.observer_gain,
                velocity_gain_per_s=gains.velocity_gain_per_s,
                measurement_age_s=gains.measurement_age_s, budget_s=budget_s,
-               disturbance_gain_per_s2=gains.disturbance_gain_per_s2)
+               disturbance_gain_per_s2=gains.disturbance_gain_per_s2, kalman=gains)
 
   def compile(self) -> None:
     """Compiles the rollout now (numba compiles a function at its first call): a controller
@@ -262,6 +272,11 @@ class TwinPredictor:
     #: The estimated disturbance, an angular acceleration (rad/s^2) the twin adds to its own
     #: (observe): what the model gets wrong, as a torque over its inertia.
     self.disturbance_rad_s2 = 0.0
+    self.acceleration_rad_s2 = 0.0  # the twin's at its time (with the disturbance)
+    self._last_observed_s = None  # the last sample's time (s)
+    if self.kalman is not None:
+      self.kalman.reset()
+      self.p = self._nominal_p.copy()
     self.residual = [0.0, 0.0]  # the dither's carried rounding residual per muscle (mA)
 
   def delivered(self, current_ma: float, grid: bool = True) -> float:
@@ -305,10 +320,37 @@ class TwinPredictor:
     # step back along the twin's velocity: the age is a fraction of a pulse period).
     seen = self.x[THETA] - self.measurement_age_s * self.x[OMEGA]
     residual = angle_rad - seen
-    self.x[THETA] += self.observer_gain * residual
-    self.x[OMEGA] += self.velocity_gain_per_s * residual
-    self.disturbance_rad_s2 += self.disturbance_gain_per_s2 * residual
+    if self.kalman is not None:
+      self._filter(time_s, residual)
+    else:
+      self.x[THETA] += self.observer_gain * residual
+      self.x[OMEGA] += self.velocity_gain_per_s * residual
+      self.disturbance_rad_s2 += self.disturbance_gain_per_s2 * residual
     self.angle_rad = float(self.x[THETA])
+    self._last_observed_s = time_s
+
+  def _filter(self, time_s: float, residual: float) -> None:
+    """The joint Kalman filter's correction (:meth:`controllers.estimation.JointKalman.
+    correct_twin`) over the time since the last sample."""
+    last = self._last_observed_s
+    period = self.period_s if last is None or time_s <= last else time_s - last
+    self.disturbance_rad_s2 = self.kalman.correct_twin(
+        self.x, self.p, self._nominal_p, self.acceleration_rad_s2, period, residual)
+
+  @property
+  def estimates(self) -> bool:
+    """Whether the twin estimates its model's error (a disturbance gain, or the filter)."""
+    return self.kalman is not None or self.disturbance_gain_per_s2 > 0.0
+
+  @property
+  def estimate(self) -> tuple[float, ...]:
+    """(d rad/s^2, s_q, s_h, c, s_g) the twin runs with (:func:`~controllers.estimation.
+    estimate_of`)."""
+    return estimate_of(self.disturbance_rad_s2, self.kalman)
+
+  def estimate_metrics(self) -> dict:
+    """The estimate's last values for the run's metrics (none without an estimator)."""
+    return estimate_metrics(self.disturbance_torque_nm, self.kalman) if self.estimates else {}
 
   @property
   def disturbance_torque_nm(self) -> float:
@@ -331,9 +373,9 @@ class TwinPredictor:
   def _advance(self, time_s: float) -> None:
     times, cq, ch = self._arrays()
     out = np.empty(N_STATE)
-    self._roll(self.x, self.time_s, time_s, MODEL_STEP_S, (times, cq, ch),
-               (self.delay_q, self.delay_h), self.stage, self.releases, self.p,
-               self.disturbance_rad_s2, out)
+    self.acceleration_rad_s2 = self._roll(
+        self.x, self.time_s, time_s, MODEL_STEP_S, (times, cq, ch), (self.delay_q, self.delay_h),
+        self.stage, self.releases, self.p, self.disturbance_rad_s2, out)
     self.x, self.time_s = out, time_s
 
   def predict(self, t1: float, held=None, x0=None, t0=None) -> tuple[np.ndarray, float]:

@@ -158,7 +158,8 @@ def test_the_controllers_twin_predictor_follows_the_pulse_driven_clinical_loop()
   from fesmj.loop.closed_loop import ClosedLoop
   from fesmj.loop.simulate import KneeState, simulate
   from fesmj.tracking import prepare_run
-  cfg = RunConfig.parse({**PULSED, "ctrl.observer_gain": "0", "ctrl.velocity_gain_per_s": "0"},
+  cfg = RunConfig.parse({**PULSED, "ctrl.estimator": "luenberger", "ctrl.observer_gain": "0",
+                         "ctrl.velocity_gain_per_s": "0"},
                         preset=None, controller="implicit_smc", scenario="steps", duration_s=2.0,
                         solver=SolverOptions(backend="analytic"), profile="clinical")
   prepared = prepare_run(cfg)

@@ -154,8 +154,9 @@ def test_implicit_smc_with_a_budget_predicts_the_loop_it_runs_in():
   from fesmj.loop.closed_loop import ClosedLoop
   from fesmj.loop.simulate import KneeState
   from fesmj.tracking import prepare_run
-  cfg = RunConfig.parse({"ctrl.observer_gain": "0", "ctrl.velocity_gain_per_s": "0",
-                         "ctrl.budget_s": "0.0171"}, preset=None, controller="implicit_smc",
+  cfg = RunConfig.parse({"ctrl.estimator": "luenberger", "ctrl.observer_gain": "0",
+                         "ctrl.velocity_gain_per_s": "0", "ctrl.budget_s": "0.0171"},
+                        preset=None, controller="implicit_smc",
                         scenario="steps", duration_s=1.5,
                         solver=SolverOptions(backend="analytic"), profile="clinical")
   prepared = prepare_run(cfg)

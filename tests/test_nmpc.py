@@ -112,8 +112,10 @@ def test_nmpc_starts_each_solve_from_the_twin_observer_fed_what_it_sent():
   # by the commands the NMPC sent and corrected by the measured angles: replayed here on a
   # second observer with the same (distinct) gains, the states agree exactly.
   from controllers.twin_predictor import TwinPredictor
+  # The fixed-gain observer (ctrl.estimator luenberger; the Kalman filter's own tests are in
+  # tests/test_offset_free.py).
   gains = dict(observer_gain="0.45", velocity_gain_per_s="2.5", measurement_age_s="0.004")
-  ctrl = _nmpc(100.0, **gains)
+  ctrl = _nmpc(100.0, estimator="luenberger", **gains)
   starts = []
   solve = ctrl.problem.solve
 

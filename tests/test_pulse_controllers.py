@@ -72,8 +72,9 @@ def test_predictor_waits_the_latency_and_the_emd_before_a_command_acts():
 def test_predictor_follows_the_clinical_loop_open_loop():
   # With no measurement correction the twin the controller integrates must follow the plant it
   # drives (analytic backend, the clinical loop: device grid, latency, EMD, pulse train,
-  # fatigue): 0.004 deg apart after 2 s, measured.
-  cfg = RunConfig.parse({"ctrl.observer_gain": "0", "ctrl.velocity_gain_per_s": "0"},
+  # fatigue): 0.004 deg apart after 2 s, measured (the fixed-gain observer at zero gains).
+  cfg = RunConfig.parse({"ctrl.estimator": "luenberger", "ctrl.observer_gain": "0",
+                         "ctrl.velocity_gain_per_s": "0"},
                         preset=None, controller="implicit_smc", scenario="steps", duration_s=2.0,
                         solver=SolverOptions(backend="analytic"), profile="clinical")
   prepared = prepare_run(cfg)

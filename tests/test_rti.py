@@ -18,8 +18,10 @@ from fesmj.tracking import prepare_run
 @pytest.fixture(scope="module")
 def gait_nmpc():
   """The clinical gait's NMPC (physio knee), a state and reference of mid-stride, and a plan:
-  distinct currents per command, inside the recruitment's slope."""
-  cfg = RunConfig.parse({}, preset=None, controller="nmpc", scenario="gait", profile="clinical")
+  distinct currents per command, inside the recruitment's slope. Its problem without an
+  estimate (ctrl.estimator luenberger, no disturbance gain); with one: tests/test_offset_free.py."""
+  cfg = RunConfig.parse({"ctrl.estimator": "luenberger"}, preset=None, controller="nmpc",
+                        scenario="gait", profile="clinical")
   prepared = prepare_run(cfg)
   ctrl = prepared.controller
   x = np.zeros(12)

@@ -39,7 +39,13 @@ from fesmj.optimal.symbolic import Smoothing, chemical_on, rk4_segment, smooth_r
 from fesmj.optimal.schedule import Segment
 from fesmj.optimal.size import MAX_NODES, MAX_VARIABLES, check_size
 
-__all__ = ["MuscleDrive", "ShootingProblem", "Solution", "MAX_NODES", "MAX_VARIABLES"]
+__all__ = ["MuscleDrive", "ShootingProblem", "Solution", "MAX_NODES", "MAX_VARIABLES",
+           "ESTIMATE_SIZE", "NO_ESTIMATE"]
+
+#: An estimate's entries (d rad/s^2, s_q, s_h, c, s_g: fesmj.optimal.symbolic.symbolic_rhs), and the
+#: estimate that changes nothing.
+ESTIMATE_SIZE = 5
+NO_ESTIMATE = (0.0, 1.0, 1.0, 1.0, 1.0)
 
 _DEG = 180.0 / math.pi
 class ShootingProblem:
@@ -71,9 +77,9 @@ class ShootingProblem:
                ipopt_options: dict | None = None, step_field: str = "step_s",
                segments_field: tuple[str, object] | None = None, disturbance: bool = False):
     self.segments, self.n_commands, self.n_fixed = segments, n_commands, n_fixed
-    #: Whether the model takes a disturbance, an angular acceleration (rad/s^2) added to the
-    #: knee's and held over the horizon (the ``accel`` of :meth:`objective`, :meth:`solve`...;
-    #: :func:`fesmj.optimal.symbolic.symbolic_rhs`): an offset-free NMPC's estimate. Without
+    #: Whether the model takes an estimate (d rad/s^2, s_q, s_h, c, s_g), held over the horizon (the
+    #: ``estimate`` of :meth:`objective`, :meth:`solve`...; :func:`fesmj.optimal.symbolic.
+    #: symbolic_rhs`): an offset-free NMPC's disturbance and its estimator's scales. Without
     #: it the problem's expressions are the twin's exactly.
     self.disturbance = bool(disturbance)
     self.h, self.plant, self.drive, self.smoothing = timestep_s, tuple(plant), drive, smoothing
@@ -120,7 +126,7 @@ class ShootingProblem:
     if key not in self._functions:
       # x: the solved states; v = (on_q, alpha_q, on_h, alpha_h).
       x, v = ca.SX.sym("x", len(self.solved)), ca.SX.sym("v", 4)
-      a = ca.SX.sym("a") if self.disturbance else None
+      a = ca.SX.sym("estimate", ESTIMATE_SIZE) if self.disturbance else None
       d = self.drive
       # A pulse-driven muscle's v[2 i] is its release input (1/s; symbolic_rhs's first entry).
       inputs = [(v[2 * i], v[2 * i], v[2 * i + 1], v[2 * i]) if self.pulsed[i] else
@@ -128,16 +134,16 @@ class ShootingProblem:
                  v[2 * i] * d.contraction_rate_per_s + (1 - v[2 * i]) * d.relaxation_rate_per_s,
                  v[2 * i + 1], v[2 * i]) for i in range(2)]
       end, nodes = rk4_segment(self._full(x), inputs, self.plant, self.smoothing,
-                               steps * self.h, substeps, accel=a)
+                               steps * self.h, substeps, estimate=a)
       self._functions[key] = ca.Function(f"seg_{steps}_{substeps}",
                                          [x, v] if a is None else [x, v, a],
                                          [self._reduced(end),
                                           ca.vertcat(*[n[THETA] for n in nodes])])
     return self._functions[key]
 
-  def _call(self, fn, x, v, accel):
-    """A segment function at (x, v) and, with the disturbance, ``accel``."""
-    return fn(x, v, accel) if self.disturbance else fn(x, v)
+  def _call(self, fn, x, v, estimate):
+    """A segment function at (x, v) and, with :attr:`disturbance`, ``estimate``."""
+    return fn(x, v, estimate) if self.disturbance else fn(x, v)
 
   def _full(self, x):
     """The whole state (CasADi) from the solved states, the others at rest (0)."""
@@ -198,7 +204,7 @@ class ShootingProblem:
     x0 = ca.MX.sym("x0", N_STATE)
     fixed = ca.MX.sym("fixed", 2, self.n_fixed)
     ref = ca.MX.sym("ref", len(self.node_time_s))
-    accel = ca.MX.sym("accel") if self.disturbance else None
+    estimate = ca.MX.sym("estimate", ESTIMATE_SIZE) if self.disturbance else None
     slot = {c: j for j, c in enumerate(self.decided)}
 
     def current(c, i):
@@ -207,14 +213,14 @@ class ShootingProblem:
     g, thetas = [(X[:, 0] - self._reduced(x0)) / sx], []
     for s, (fn, seg) in enumerate(self._plan):
       end, nodes = self._call(fn, X[:, s], ca.vertcat(*self._segment_inputs(seg, current)),
-                              accel)
+                              estimate)
       g.append((X[:, s + 1] - end) / sx)
       thetas.append(nodes)
     theta = ca.vertcat(*thetas)
     self._weights = (charge_weight, effort_weight)
     f = self._objective(theta, U, ref)
     w = ca.vertcat(ca.vec(Xs), ca.vec(Us))
-    p = ca.vertcat(x0, ca.vec(fixed), ref, *([accel] if self.disturbance else []))
+    p = ca.vertcat(x0, ca.vec(fixed), ref, *([estimate] if self.disturbance else []))
     gg = ca.vertcat(*g)
     self._n_w, self._n_x, self._n_g = w.numel(), X.numel(), gg.numel()
     self._theta = ca.Function("theta", [w, p], [theta, f])
@@ -252,54 +258,59 @@ class ShootingProblem:
     return f
 
   def _single_shooting(self) -> ca.Function:
-    """(x0 (N_STATE,), currents (2, n_commands) mA, reference (n_nodes,) deg[, accel rad/s^2
-    with :attr:`disturbance`]) -> (solved states (len(solved), n_segments + 1), theta
-    (n_nodes,) rad, objective): the segments chained from x0 as one expanded function (a short
-    problem's: the NMPC evaluates it at every pulse)."""
+    """(x0 (N_STATE,), currents (2, n_commands) mA, reference (n_nodes,) deg[, the estimate
+    (ESTIMATE_SIZE,) with :attr:`disturbance`]) -> (solved states (len(solved), n_segments +
+    1), theta (n_nodes,) rad, objective): the segments chained from x0 as one expanded function
+    (a short problem's: the NMPC evaluates it at every pulse)."""
     if self._shooting is None:
       x0 = ca.SX.sym("x0", N_STATE)
       cur = ca.SX.sym("I", 2, self.n_commands)
       ref = ca.SX.sym("ref", len(self.node_time_s))
-      accel = ca.SX.sym("accel") if self.disturbance else None
+      estimate = ca.SX.sym("estimate", ESTIMATE_SIZE) if self.disturbance else None
       x = self._reduced(x0)
       states, thetas = [x], []
       for fn, seg in self._plan:
         v = self._segment_inputs(seg, lambda c, i: cur[i, c])
-        x, nodes = self._call(fn, x, ca.vertcat(*v), accel)
+        x, nodes = self._call(fn, x, ca.vertcat(*v), estimate)
         states.append(x)
         thetas.append(nodes)
       theta = ca.vertcat(*thetas)
       decided = (cur[:, self.decided] if self.decided else ca.SX(2, 0))
       self._shooting = ca.Function("single_shooting",
-                                   [x0, cur, ref] + ([accel] if self.disturbance else []),
+                                   [x0, cur, ref] + ([estimate] if self.disturbance else []),
                                    [ca.horzcat(*states), theta,
                                     self._objective(theta, decided, ref)])
     return self._shooting
 
-  def _accel(self, accel: float) -> list:
-    """The disturbance argument of the shooting functions: ``[accel]`` with
-    :attr:`disturbance`, none without (where it must be 0)."""
+  def estimate_args(self, estimate=None) -> list:
+    """The estimate argument of the shooting functions: ``[estimate]`` (ESTIMATE_SIZE,) with
+    :attr:`disturbance` (None: :data:`NO_ESTIMATE`), none without (where it must be None or
+    :data:`NO_ESTIMATE`)."""
+    value = NO_ESTIMATE if estimate is None else tuple(float(v) for v in estimate)
+    if len(value) != ESTIMATE_SIZE:
+      raise ValueError(f"an estimate of {ESTIMATE_SIZE} values (d, s_q, s_h, c, s_g), not {value}")
     if self.disturbance:
-      return [float(accel)]
-    if accel != 0.0:
-      raise ValueError("a disturbance of a problem built without one (disturbance=True)")
+      return [np.array(value)]
+    if value != NO_ESTIMATE:
+      raise ValueError("an estimate of a problem built without one (disturbance=True)")
     return []
 
   def objective(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
-                accel: float = 0.0) -> float:
+                estimate=None) -> float:
     """The objective of ``currents_ma`` (n_commands, 2) rolled through the smoothed model from
     ``x0`` (single shooting: a feasible trajectory, unlike a stopped solve's iterate), with
-    ``reference_deg`` at :attr:`node_time_s` (and the disturbance ``accel``, rad/s^2)."""
+    ``reference_deg`` at :attr:`node_time_s` (and the ``estimate``, :meth:`estimate_args`)."""
     _, _, f = self._single_shooting()(np.asarray(x0, float), np.asarray(currents_ma, float).T,
-                                       np.asarray(reference_deg, float), *self._accel(accel))
+                                       np.asarray(reference_deg, float),
+                                       *self.estimate_args(estimate))
     return float(f)
 
-  def rollout(self, x, currents_ma: np.ndarray, first: int, last: int, accel: float = 0.0):
+  def rollout(self, x, currents_ma: np.ndarray, first: int, last: int, estimate=None):
     """(state at the start of segment ``last``, knee angles (rad) at the nodes of segments
     ``first`` to ``last`` - 1) of the smoothed model from state ``x`` at segment ``first``."""
     x = np.asarray(x, float)[list(self.solved)]
     thetas = []
-    extra = self._accel(accel)
+    extra = self.estimate_args(estimate)
     for fn, seg in self._plan[first:last]:
       end, nodes = fn(x, self._numeric_inputs(seg, currents_ma), *extra)
       x = np.asarray(end).ravel()
@@ -318,7 +329,7 @@ class ShootingProblem:
         return j
     return -1
 
-  def simulate(self, x0, currents_ma: np.ndarray, accel: float = 0.0) -> np.ndarray:
+  def simulate(self, x0, currents_ma: np.ndarray, estimate=None) -> np.ndarray:
     """The smoothed model's shooting nodes (n_segments + 1, N_STATE) under ``currents_ma``
     (n_commands, 2): a forward pass, the feasible start of a solve (a short problem's through
     the compiled single-shooting pass, a long one's segment by segment)."""
@@ -326,11 +337,11 @@ class ShootingProblem:
       states, _, _ = self._single_shooting()(np.asarray(x0, float),
                                              np.asarray(currents_ma, float).T,
                                              np.zeros(len(self.node_time_s)),
-                                             *self._accel(accel))
+                                             *self.estimate_args(estimate))
       return self._expand_rows(np.asarray(states).T)
     x = np.asarray(x0, float)[list(self.solved)]
     states = [x]
-    extra = self._accel(accel)
+    extra = self.estimate_args(estimate)
     for fn, seg in self._plan:
       x = np.asarray(fn(x, self._numeric_inputs(seg, currents_ma), *extra)[0]).ravel()
       states.append(x)
@@ -338,20 +349,20 @@ class ShootingProblem:
 
   def solve(self, x0, reference_deg: np.ndarray, currents_ma: np.ndarray,
             states: np.ndarray | None = None, multipliers=None,
-            accel: float = 0.0) -> Solution:
+            estimate=None) -> Solution:
     """Solves from the guess ``currents_ma`` (n_commands, 2; the first ``n_fixed`` rows are the
     fixed commands) and ``states`` (default: :meth:`simulate` of the guess); ``reference_deg``
     at :attr:`node_time_s`. ``multipliers`` (lam_g, lam_x) of an earlier solve warm-start the
-    duals; ``accel`` the disturbance (rad/s^2, :attr:`disturbance`)."""
+    duals; ``estimate`` as :meth:`estimate_args`'s."""
     currents_ma = np.clip(np.asarray(currents_ma, float), 0.0, self.ceiling_ma)
     if states is None:
-      states = self.simulate(x0, currents_ma, accel)
+      states = self.simulate(x0, currents_ma, estimate)
     w0 = np.concatenate([(np.asarray(states)[:, list(self.solved)] / self._scale).T.ravel(
                              order="F"),
                          currents_ma[self.decided].T.ravel(order="F") / self.ceiling_ma])
     p = np.concatenate([np.asarray(x0, float),
                         currents_ma[:self.n_fixed].T.ravel(order="F"),
-                        np.asarray(reference_deg, float), self._accel(accel)])
+                        np.asarray(reference_deg, float), *self.estimate_args(estimate)])
     args = dict(x0=w0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=0.0, ubg=0.0)
     if multipliers is not None:
       args.update(lam_g0=multipliers[0], lam_x0=multipliers[1])

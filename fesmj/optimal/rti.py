@@ -55,7 +55,7 @@ import casadi as ca
 import numpy as np
 
 from fesmj.layouts import N_STATE
-from fesmj.optimal.problem import ShootingProblem
+from fesmj.optimal.problem import ESTIMATE_SIZE, ShootingProblem
 
 __all__ = ["GaussNewtonStep", "Prepared"]
 
@@ -74,9 +74,9 @@ class GaussNewtonStep:
     x0 = ca.SX.sym("x0", N_STATE)
     cur = ca.SX.sym("I", 2, p.n_commands)
     ref = ca.SX.sym("ref", n_nodes)
-    # The disturbance (rad/s^2) of a problem built with one (ShootingProblem.disturbance).
-    accel = [ca.SX.sym("accel")] if p.disturbance else []
-    _, theta, _ = p._single_shooting()(x0, cur, ca.SX.zeros(n_nodes), *accel)
+    # The estimate (d, s_q, s_h, c, s_g) of a problem built with one (ShootingProblem.disturbance).
+    estimate = [ca.SX.sym("estimate", ESTIMATE_SIZE)] if p.disturbance else []
+    _, theta, _ = p._single_shooting()(x0, cur, ca.SX.zeros(n_nodes), *estimate)
     decided = ca.vec(cur[:, p.decided]) if n_dec else ca.SX(0, 1)
     ceiling = p.ceiling_ma
     # Theta (deg) and its Jacobian over the decided currents scaled by the ceiling (deg per
@@ -99,55 +99,56 @@ class GaussNewtonStep:
     # The gradient's change per unit change of the state the rollout starts from (n, N_STATE):
     # the feedback phase's correction for a measured state off the predicted one.
     state_gain = 2.0 * ca.mtimes(weighted.T, ca.jacobian(theta_deg, x0))
-    # ... and per unit change of the disturbance (n, 1; none without one).
-    accel_gain = (2.0 * ca.mtimes(weighted.T, ca.jacobian(theta_deg, accel[0])) if accel
-                  else ca.SX(self.n, 0))
-    self._linearise = ca.Function("rti_linearise", [x0, cur, *accel], [theta_deg, jac])
-    self._qp_parts = ca.Function("rti_qp_parts", [x0, cur, ref, *accel],
+    # ... and per unit change of the estimate (n, ESTIMATE_SIZE; (n, 0) without one).
+    estimate_gain = (2.0 * ca.mtimes(weighted.T, ca.jacobian(theta_deg, estimate[0]))
+                     if estimate else ca.SX(self.n, 0))
+    self._linearise = ca.Function("rti_linearise", [x0, cur, *estimate], [theta_deg, jac])
+    self._qp_parts = ca.Function("rti_qp_parts", [x0, cur, ref, *estimate],
                                  [hessian, gradient, z0, state_gain, -2.0 * weighted.T,
-                                  accel_gain])
+                                  estimate_gain])
     self._qp = ca.conic("rti_qp", "daqp", {"h": ca.Sparsity.dense(self.n, self.n),
                                            "a": ca.Sparsity(0, self.n)},
                         {"error_on_fail": False})
 
   def qp(self, x0, currents_ma: np.ndarray, reference_deg: np.ndarray,
-         damping: float | None = None, accel: float = 0.0):
+         damping: float | None = None, estimate=None):
     """The step's QP in the scaled currents z = I / I_ceiling (module docstring): (Hessian
     (n, n), gradient (n,), lower and upper bounds of the step (n,), z0 (n,)), n = 2 n_decided,
     order (I_q, I_h) of each decided command in turn; ``damping`` None: the step's own."""
-    prepared = self.prepare(x0, currents_ma, reference_deg, accel)
+    prepared = self.prepare(x0, currents_ma, reference_deg, estimate)
     mu = self.damping if damping is None else float(damping)
     return (prepared.hessian + 2.0 * mu * np.eye(self.n), prepared.gradient, -prepared.z0,
             1.0 - prepared.z0, prepared.z0)
 
   def prepare(self, x_predicted, currents_ma: np.ndarray,
-              reference_deg: np.ndarray, accel: float = 0.0) -> "Prepared":
+              reference_deg: np.ndarray, estimate=None) -> "Prepared":
     """The preparation phase (Diehl et al. 2005), before the measurement arrives: the QP
     linearised at the state the rollout is predicted to start from, ``x_predicted``, and the
-    linearisation point ``currents_ma`` (and the disturbance ``accel``, rad/s^2, of a problem
-    built with one)."""
+    linearisation point ``currents_ma`` (and the ``estimate`` of a problem built with one,
+    :meth:`fesmj.optimal.ShootingProblem.estimate_args`)."""
     reference_deg = np.asarray(reference_deg, float)
-    hessian, gradient, z0, state_gain, reference_gain, accel_gain = self._qp_parts(
-        np.asarray(x_predicted, float), np.asarray(currents_ma, float).T, reference_deg,
-        *self.problem._accel(accel))
+    args = self.problem.estimate_args(estimate)
+    hessian, gradient, z0, state_gain, reference_gain, estimate_gain = self._qp_parts(
+        np.asarray(x_predicted, float), np.asarray(currents_ma, float).T, reference_deg, *args)
     return Prepared(x_predicted=np.asarray(x_predicted, float).copy(),
                     currents_ma=np.asarray(currents_ma, float).copy(),
                     reference_deg=reference_deg.copy(),
                     hessian=np.asarray(hessian), gradient=np.asarray(gradient).ravel(),
                     z0=np.asarray(z0).ravel(), state_gain=np.asarray(state_gain),
-                    reference_gain=np.asarray(reference_gain), accel=float(accel),
-                    accel_gain=np.asarray(accel_gain).reshape(self.n, -1))
+                    reference_gain=np.asarray(reference_gain),
+                    estimate=args[0].copy() if args else None,
+                    estimate_gain=np.asarray(estimate_gain).reshape(self.n, -1))
 
   def feedback(self, prepared: "Prepared", x0, reference_deg=None, factors=(1.0,),
-               accel: float | None = None):
+               estimate=None):
     """The feedback phase, from the measured state ``x0`` (and the reference at the nodes,
     default the prepared one): the currents (n_commands, 2) mA after the prepared step, its
     gradient moved by the state's distance from the predicted one (first order: the
     linearisation's own) and by the reference's (exact: the gradient is linear in it), for the
     damping times each of ``factors`` in turn (a generator, one QP per step taken: the
-    Levenberg-Marquardt retry of a rejected step with more damping); ``accel`` (rad/s^2, None:
-    the prepared one) moves it by the disturbance's change, first order as the state's. A QP
-    DAQP does not solve gives the linearisation point."""
+    Levenberg-Marquardt retry of a rejected step with more damping); ``estimate`` (None: the
+    prepared one) moves it by the estimate's change, first order as the state's. A QP DAQP
+    does not solve gives the linearisation point."""
     p = self.problem
     start = prepared.currents_ma
     if not self.n:
@@ -158,8 +159,9 @@ class GaussNewtonStep:
     if reference_deg is not None:
       gradient = gradient + prepared.reference_gain @ (np.asarray(reference_deg, float)
                                                        - prepared.reference_deg)
-    if accel is not None and accel != prepared.accel:
-      gradient = gradient + prepared.accel_gain[:, 0] * (float(accel) - prepared.accel)
+    if estimate is not None and prepared.estimate is not None:
+      gradient = gradient + prepared.estimate_gain @ (np.asarray(estimate, float)
+                                                      - prepared.estimate)
     z0, eye = prepared.z0, np.eye(self.n)
     for factor in factors:
       out = start.copy()
@@ -186,8 +188,8 @@ class Prepared:
   (N_STATE,), the linearisation point (n_commands, 2) mA, the undamped QP's Hessian (n, n) and
   gradient (n,) there for the reference (n_nodes,) deg, z0 (n,) the decided currents over the
   ceiling, and the gradient's change per unit of each state (n, N_STATE), of the reference
-  (n, n_nodes) and of the disturbance (n, 1; (n, 0) without one), prepared at ``accel``
-  (rad/s^2)."""
+  (n, n_nodes) and of the estimate (n, ESTIMATE_SIZE; (n, 0) without one), prepared at
+  ``estimate`` (None without one)."""
 
   x_predicted: np.ndarray
   currents_ma: np.ndarray
@@ -197,5 +199,5 @@ class Prepared:
   z0: np.ndarray
   state_gain: np.ndarray
   reference_gain: np.ndarray
-  accel: float = 0.0
-  accel_gain: np.ndarray | None = None
+  estimate: np.ndarray | None = None
+  estimate_gain: np.ndarray | None = None

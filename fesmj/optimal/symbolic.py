@@ -152,7 +152,20 @@ def _activation(release, calcium, u, p, offset, smoothing: Smoothing):
           bound * tau / (tau1 + tau2))
 
 
-def symbolic_rhs(x, inputs, p, smoothing: Smoothing, accel=None):
+def _estimated(p, estimate):
+  """The packed plant with an estimate's scales applied (``estimate`` = (d, s_q, s_h, c, s_g):
+  :func:`symbolic_rhs`): each muscle's F0, K0 and K_s times its strength, the inertia times c,
+  the mass times s_g."""
+  q = list(p)
+  for scale, slots in ((estimate[1], (Q_MAX_FORCE, Q_MAX_STIFFNESS, Q_SERIES_STIFFNESS)),
+                       (estimate[2], (H_MAX_FORCE, H_MAX_STIFFNESS, H_SERIES_STIFFNESS)),
+                       (estimate[3], (INERTIA,)), (estimate[4], (MASS,))):
+    for slot in slots:
+      q[slot] = p[slot] * scale
+  return q
+
+
+def symbolic_rhs(x, inputs, p, smoothing: Smoothing, estimate=None):
   """dx/dt (a CasADi column of N_STATE) of the knee-muscle plant, :func:`fesmj.twin.kernel.rhs`
   with the smoothed parts of the module docstring.
 
@@ -162,11 +175,16 @@ def symbolic_rhs(x, inputs, p, smoothing: Smoothing, accel=None):
       |u_ch|+, |u_ch|, the recruited fraction and whether u_ch > 0 (the fatigue's activation
       is alpha on), already smoothed by the caller.
     p: the packed plant parameters (plain floats, :func:`fesmj.layouts.pack_plant`).
-    accel: None, or an angular acceleration (rad/s^2, CasADi or a number) added to the knee's:
-      the disturbance an offset-free controller estimates (a torque over the inertia,
-      :meth:`controllers.twin_predictor.TwinPredictor.observe`); None leaves the expression the
-      twin's exactly.
+    estimate: None, or what a controller's estimator says the model gets wrong (CasADi or
+      numbers): (d, s_q, s_h, c, s_g), an angular acceleration d (rad/s^2) added to the knee's (the
+      offset-free disturbance, :meth:`controllers.twin_predictor.TwinPredictor.observe`), the
+      quadriceps' and hamstrings' strengths (F0, K0 and K_s scaled together), the inertia's
+      and the shank mass's scales (:mod:`controllers.estimation`); None leaves the expression
+      the twin's exactly.
   """
+  accel = None
+  if estimate is not None:
+    p, accel = _estimated(p, estimate), estimate[0]
   v = {name: x[i] for i, name in enumerate(STATE_NAMES)}  # by name (fesmj.state)
   k_q, k_h, f_q, f_h, phi_q, phi_h = v["k_q"], v["k_h"], v["F_q"], v["F_h"], v["phi_q"], v["phi_h"]
   theta, omega = v["theta"], v["omega"]
@@ -210,17 +228,18 @@ def symbolic_rhs(x, inputs, p, smoothing: Smoothing, accel=None):
   return ca.vertcat(*(rates[name] for name in STATE_NAMES))
 
 
-def rk4_segment(x, inputs, p, smoothing: Smoothing, duration_s, substeps: int, accel=None):
+def rk4_segment(x, inputs, p, smoothing: Smoothing, duration_s, substeps: int,
+                estimate=None):
   """The state after ``substeps`` classical RK4 steps of ``duration_s / substeps`` with the
   inputs held (MuJoCo's RK4 tableau, :func:`fesmj.twin.kernel.rk4_step`), and the list of the
-  states at the end of each substep; ``accel`` as :func:`symbolic_rhs`'s."""
+  states at the end of each substep; ``estimate`` as :func:`symbolic_rhs`'s."""
   h = duration_s / substeps
   nodes = []
   for _ in range(substeps):
-    k1 = symbolic_rhs(x, inputs, p, smoothing, accel)
-    k2 = symbolic_rhs(x + 0.5 * h * k1, inputs, p, smoothing, accel)
-    k3 = symbolic_rhs(x + 0.5 * h * k2, inputs, p, smoothing, accel)
-    k4 = symbolic_rhs(x + h * k3, inputs, p, smoothing, accel)
+    k1 = symbolic_rhs(x, inputs, p, smoothing, estimate)
+    k2 = symbolic_rhs(x + 0.5 * h * k1, inputs, p, smoothing, estimate)
+    k3 = symbolic_rhs(x + 0.5 * h * k2, inputs, p, smoothing, estimate)
+    k4 = symbolic_rhs(x + h * k3, inputs, p, smoothing, estimate)
     x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     nodes.append(x)
   return x, nodes
