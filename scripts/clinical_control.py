@@ -41,8 +41,10 @@ on the exact model. The physio knee's rest and reachable range in the clinical l
 
 A model mismatch (:data:`MISMATCH`): the model-based controllers (``implicit_smc``, ``ilc``,
 ``nmpc``) run the clinical gait again with their model's muscle strengths off the plant's
-(``--set model.quadriceps.max_force_n=...``, :attr:`fesmj.config.RunConfig.model`): what their
-results owe to knowing the plant exactly.
+(``--set model.quadriceps.max_force_n=...``, :attr:`fesmj.config.RunConfig.model`), with their
+default Kalman filter of the model's error and with the first releases' fixed-gain observer
+(:data:`ESTIMATORS`): what their results owe to knowing the plant exactly, and what the
+estimate gives back.
 
 Writes FILE (default docs/data/clinical_control.json) and the figure (default
 docs/figures/clinical_control.png); ``python scripts/docs_pages.py --write`` renders the page.
@@ -173,25 +175,36 @@ def knee_reach() -> dict:
 MISMATCH = (("model: quadriceps F0 -15 %, hamstrings F0 +15 %", 0.85, 1.15),
             ("model: quadriceps F0 +15 %, hamstrings F0 -15 %", 1.15, 0.85))
 MODEL_BASED = ("implicit_smc", "ilc", "nmpc")
+EXACT_MODEL = "model exact"
+#: How the model-based controllers correct their twin in the mismatch runs (``ctrl.estimator``):
+#: the default Kalman filter of the model's error (controllers.estimation), and the first
+#: releases' fixed-gain observer of the angle and velocity alone.
+ESTIMATORS = (("Kalman filter (default)", {}),
+              ("fixed-gain observer", {"ctrl.estimator": "luenberger"}))
 
 
 def run_mismatch() -> list[dict]:
   """The model-based controllers on the clinical gait (physio knee, MuJoCo) with their model's
-  muscle strengths off the plant's (``model.*``, :data:`MISMATCH`)."""
+  muscle strengths off the plant's (``model.*``, :data:`MISMATCH`), with each of
+  :data:`ESTIMATORS` (the default's exact-model run is the main runs' own)."""
   from fesmj.config import RunConfig
   from fesmj.tracking import run_tracking
   plant = RunConfig.parse({}, preset=None, controller="pid", scenario="gait",
                           profile="clinical").plant
   rows = []
-  for label, fq, fh in MISMATCH:
-    over = {"model.quadriceps.max_force_n": repr(fq * plant.quadriceps.max_force_n),
-            "model.hamstrings.max_force_n": repr(fh * plant.hamstrings.max_force_n)}
-    for controller in MODEL_BASED:
-      run = run_tracking("gait", controller=controller, profile="clinical", overrides=over)
-      rows.append(dict(label=label, controller=controller, overrides=over,
-                       metrics=summarise(run.metrics)))
-      print(f"mismatch {label}: {controller:13s} RMS {run.metrics['rms_error_deg']:.2f} deg",
-            flush=True)
+  for estimator, settings in ESTIMATORS:
+    cases = MISMATCH if not settings else ((EXACT_MODEL, 1.0, 1.0), *MISMATCH)
+    for label, fq, fh in cases:
+      over = dict(settings)
+      if label != EXACT_MODEL:
+        over.update({"model.quadriceps.max_force_n": repr(fq * plant.quadriceps.max_force_n),
+                     "model.hamstrings.max_force_n": repr(fh * plant.hamstrings.max_force_n)})
+      for controller in MODEL_BASED:
+        run = run_tracking("gait", controller=controller, profile="clinical", overrides=over)
+        rows.append(dict(label=label, controller=controller, estimator=estimator,
+                         overrides=over, metrics=summarise(run.metrics)))
+        print(f"mismatch {label}, {estimator}: {controller:13s} "
+              f"RMS {run.metrics['rms_error_deg']:.2f} deg", flush=True)
   return rows
 
 
@@ -254,21 +267,25 @@ def budget_table(results: dict) -> str:
 
 def mismatch_table(results: dict) -> str:
   """RMS error of each model-based controller on the clinical gait, with its model exact and
-  with each :data:`MISMATCH`."""
+  with each :data:`MISMATCH`, under each of :data:`ESTIMATORS`."""
   rows = results.get("mismatch", [])
   if not rows:
     return "(not run: --quick)"
-  labels = list(dict.fromkeys(r["label"] for r in rows))
-  lines = ["| controller | model exact | " + " | ".join(labels) + " |",
-           "|" + "---|" * (2 + len(labels))]
+  labels = [label for label, _, _ in MISMATCH]
+  lines = ["| controller | estimator | model exact | " + " | ".join(labels) + " |",
+           "|" + "---|" * (3 + len(labels))]
   for controller in MODEL_BASED:
-    exact = _run(results, "clinical", "gait", controller)
-    cells = [f"`{controller}`", f"{exact['rms_error_deg']:.2f}°" if exact else "n/a"]
-    for label in labels:
-      m = next((r["metrics"] for r in rows if r["label"] == label
-                and r["controller"] == controller), None)
-      cells.append(f"{m['rms_error_deg']:.2f}°" if m else "n/a")
-    lines.append("| " + " | ".join(cells) + " |")
+    for estimator, settings in ESTIMATORS:
+      def rms(label):
+        if label == EXACT_MODEL and not settings:
+          m = _run(results, "clinical", "gait", controller)
+        else:
+          m = next((r["metrics"] for r in rows if r["label"] == label
+                    and r["controller"] == controller
+                    and r.get("estimator", ESTIMATORS[0][0]) == estimator), None)
+        return f"{m['rms_error_deg']:.2f}°" if m else "n/a"
+      cells = [f"`{controller}`", estimator, *(rms(label) for label in (EXACT_MODEL, *labels))]
+      lines.append("| " + " | ".join(cells) + " |")
   return "\n".join(lines)
 
 
