@@ -27,7 +27,7 @@ from controllers.hosm import Differentiator, HOSMParams, PrescribedConvergence
 from controllers.baselines import (PID, BoundaryLayerParams, BoundaryLayerSMC, PIDParams,
                                    SuperTwisting, SuperTwistingParams)
 from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
-from controllers.ilc import ILCImplicitSMC, ILCParams
+from controllers.ilc import ILCImplicitSMC, ILCNMPC, ILCNMPCParams, ILCParams
 from controllers.nmpc import NMPC  # needs casadi, a core dependency
 from controllers.feedforward import FeedforwardMode, FeedforwardParams, InverseModelFeedforward
 from fesmj import user_code
@@ -40,7 +40,8 @@ __all__ = ["Controller", "ControlSignals", "CoContraction", "CoContractionParams
            "PrescribedConvergence", "HOSMParams", "Differentiator", "SuperTwisting",
            "SuperTwistingParams", "FeedforwardMode", "FeedforwardParams",
            "InverseModelFeedforward", "ImplicitSMC", "ImplicitSMCParams", "ILCImplicitSMC",
-           "ILCParams", "BoundaryLayerSMC", "BoundaryLayerParams", "PID", "PIDParams",
+           "ILCParams", "ILCNMPC", "ILCNMPCParams", "BoundaryLayerSMC", "BoundaryLayerParams",
+           "PID", "PIDParams",
            "CONTROLLERS", "DEFAULT_CONTROLLER", "DEFAULT_PERIOD_S", "make_controller",
            "sliding_variable", "controller_parameter_rows", "controller_keys",
            "checked_controller_class", "controller_class", "ENTRY_POINT_GROUP", "ControlContext",

@@ -1,4 +1,5 @@
-"""Iterative learning control across gait strides, on top of the implicit sliding-mode law.
+"""Iterative learning control across gait strides, on top of the implicit sliding-mode law
+(``ilc``) and of the NMPC (``ilc_nmpc``).
 
 **Why.** A gait repeats: the error a feedback law leaves in one stride is, to first order, the
 error it will leave in the next (the muscle's lag, the limits of a one-move prediction, the
@@ -34,9 +35,19 @@ helped, for margin. A lead of 0.05 s instead of 0.1 s gave 1.05 deg, no forgetti
 1) 0.85 deg. Without the saturation mask and the forgetting, and with the second derivative
 of Delta passed on, learning made later strides worse than the first.
 
+**On the NMPC** (``ilc_nmpc``, :class:`ILCNMPC`): the same learning, the NMPC's plan tracking
+Theta_d + Delta at every node of its horizon (its preview; the RTI's feedback phase corrects a
+prepared step for the reference's change exactly). Its gain and lead were tuned by hand on the
+clinical gait of four training patients (those of :mod:`controllers.estimation`'s tuning, the
+model nominal, the Kalman filter on; median RMS over the four, the exact knee in brackets):
+the NMPC alone 1.07 deg (0.43); gain 0.6, lead 0.1 s: 0.97 (0.48); 0.3 and 0.1 s: 0.90 (0.42);
+0.3 and 0.05 s: 0.88 (0.40), kept; no forgetting (1): 0.89. On a gait of five strides the
+learning has four strides to act: a longer walk gives it more.
+
 Not compiled: it runs the Python loop.
 
-May use: :mod:`controllers.base`, :mod:`controllers.discrete_smc`, :mod:`fesmj.errors`,
+May use: :mod:`controllers.base`, :mod:`controllers.discrete_smc`, :mod:`controllers.nmpc`,
+:mod:`fesmj.errors`,
 :mod:`fesmj.records`, numpy.
 """
 
@@ -49,16 +60,49 @@ import numpy as np
 
 from controllers.base import register_controller
 from controllers.discrete_smc import ImplicitSMC, ImplicitSMCParams
+from controllers.nmpc import NMPC, NMPCParams
 from fesmj.errors import InputError
 from fesmj.records import documented, quantity, validate_fields
 
-__all__ = ["ILCParams", "StrideLearning", "ILCImplicitSMC"]
+__all__ = ["ILCParams", "StrideLearning", "ILCImplicitSMC", "ILCNMPCParams", "ILCNMPC"]
+
+
+def _filter_s():
+  """A fresh field of the learning's ``filter_s`` (both learning records declare it)."""
+  return quantity(
+    0.15, "s", lo=0.0, hi=1.0,
+    source="[choice] width of the Q filter's moving average (its first zero at 6.7 Hz): it "
+           "passes the stride's first harmonics (1-3 Hz at natural cadence) nearly whole and "
+           "stops the pulse rate's 30 Hz (module docstring, tuning)")
+
+
+def _forgetting():
+  """A fresh field of the learning's ``forgetting`` (both learning records declare it)."""
+  return quantity(
+    0.9, "-", lo=0.0, hi=1.0,
+    source="[choice] alpha of Delta_(j+1) = Q[alpha Delta_j + gamma e_j]: below 1 the "
+           "learning forgets what it cannot reach (the muscle's limits) instead of piling it "
+           "up (module docstring, tuning)")
+
+
+def _bins():
+  """A fresh field of the learning's ``bins`` (both learning records declare it)."""
+  return quantity(200, "-", lo=8, hi=100000,
+                  source="[choice] grid points per stride (5.5 ms at natural cadence)")
+
+
+def _stride_period_s():
+  """A fresh field of the learning's ``stride_period_s`` (both learning records declare it)."""
+  return quantity(
+    0.0, "s", lo=0.0,
+    source="[choice] P; 0 takes the reference's stride (GaitReference.stride_s)")
 
 
 @documented
 @dataclasses.dataclass(frozen=True)
 class ILCParams(ImplicitSMCParams):
-  """The implicit law's gains (:class:`ImplicitSMCParams`) and the learning's."""
+  """The implicit law's gains (:class:`ImplicitSMCParams`) and the learning's
+  (:class:`StrideLearning` reads them by name, as it does :class:`ILCNMPCParams`')."""
 
   learning_gain: float = quantity(
       0.6, "-", lo=0.0, hi=2.0,
@@ -70,21 +114,34 @@ class ILCParams(ImplicitSMCParams):
       0.1, "s", lo=0.0, hi=1.0,
       source="[choice] delta, the phase lead of the update: about the closed loop's lag "
              "(module docstring, tuning)")
-  filter_s: float = quantity(
-      0.15, "s", lo=0.0, hi=1.0,
-      source="[choice] width of the Q filter's moving average (its first zero at 6.7 Hz): it "
-             "passes the stride's first harmonics (1-3 Hz at natural cadence) nearly whole and "
-             "stops the pulse rate's 30 Hz (module docstring, tuning)")
-  forgetting: float = quantity(
-      0.9, "-", lo=0.0, hi=1.0,
-      source="[choice] alpha of Delta_(j+1) = Q[alpha Delta_j + gamma e_j]: below 1 the "
-             "learning forgets what it cannot reach (the muscle's limits) instead of piling it "
-             "up (module docstring, tuning)")
-  bins: int = quantity(200, "-", lo=8, hi=100000,
-                       source="[choice] grid points per stride (5.5 ms at natural cadence)")
-  stride_period_s: float = quantity(
-      0.0, "s", lo=0.0,
-      source="[choice] P; 0 takes the reference's stride (GaitReference.stride_s)")
+  filter_s: float = _filter_s()
+  forgetting: float = _forgetting()
+  bins: int = _bins()
+  stride_period_s: float = _stride_period_s()
+
+  def __post_init__(self):
+    validate_fields(self)
+
+
+@documented
+@dataclasses.dataclass(frozen=True)
+class ILCNMPCParams(NMPCParams):
+  """The NMPC's settings (:class:`controllers.nmpc.NMPCParams`) and the learning's, as
+  :class:`ILCParams`' with the gain and lead tuned on the NMPC (module docstring, tuning)."""
+
+  learning_gain: float = quantity(
+      0.3, "-", lo=0.0, hi=2.0,
+      source="[choice] gamma on the NMPC: on four training patients (controllers.estimation's, "
+             "clinical gait, twin backend) 0.6 gave 0.97 deg median RMS, 0.3 0.90 (the NMPC "
+             "alone 1.07), on the exact knee 0.48 and 0.42 (alone 0.43)")
+  learning_lead_s: float = quantity(
+      0.05, "s", lo=0.0, hi=1.0,
+      source="[choice] delta on the NMPC, whose plan already leads by its horizon: 0.05 s "
+             "gave 0.88 deg median on the training patients, 0.1 s 0.90")
+  filter_s: float = _filter_s()
+  forgetting: float = _forgetting()
+  bins: int = _bins()
+  stride_period_s: float = _stride_period_s()
 
   def __post_init__(self):
     validate_fields(self)
@@ -168,12 +225,7 @@ class ILCImplicitSMC(ImplicitSMC):
   params_type = ILCParams
 
   def __init__(self, params, context):
-    reference = context.reference
-    period = params.stride_period_s or getattr(reference, "stride_s", 0.0)
-    if not period:
-      raise InputError("ctrl.stride_period_s", params.stride_period_s,
-                       "> 0 s, or a cyclic reference (the gait scenario) whose stride it takes")
-    self.learning = StrideLearning(period, getattr(reference, "gait_start_s", 0.0), params)
+    self.learning = _stride_learning(params, context.reference)
     super().__init__(params, context)
 
   def _reset(self) -> None:
@@ -194,3 +246,43 @@ class ILCImplicitSMC(ImplicitSMC):
     # Where the law is at its bound the error is the muscle's limit: nothing to learn there.
     self.learning.record(time_s, 0.0 if saturated else ref_angle_rad - estimate)
     return result
+
+
+def _stride_learning(params, reference) -> StrideLearning:
+  """The learning of a controller's ``params`` (its stride period, else the reference's)."""
+  period = params.stride_period_s or getattr(reference, "stride_s", 0.0)
+  if not period:
+    raise InputError("ctrl.stride_period_s", params.stride_period_s,
+                     "> 0 s, or a cyclic reference (the gait scenario) whose stride it takes")
+  return StrideLearning(period, getattr(reference, "gait_start_s", 0.0), params)
+
+
+@register_controller
+class ILCNMPC(NMPC):
+  """:class:`controllers.nmpc.NMPC` planning on the reference adjusted by stride learning: the
+  serial architecture of the module docstring with the NMPC as the feedback law. Its plan sees
+  Theta_d + Delta at every node of its horizon; the error learnt is the twin observer's, set to
+  0 at the pulses where either current sat at the ceiling (the muscle's limit)."""
+
+  name = "ilc_nmpc"
+  params_type = ILCNMPCParams
+
+  def __init__(self, params, context):
+    self.learning = _stride_learning(params, context.reference)
+    super().__init__(params, context)
+
+  def _reset(self) -> None:
+    super()._reset()
+    self.learning.reset()
+
+  def _reference_deg(self, time_s: float) -> np.ndarray:
+    learnt = np.array([math.degrees(self.learning.offset(time_s + t)[0])
+                       for t in self.problem.node_time_s])
+    return super()._reference_deg(time_s) + learnt
+
+  def __call__(self, time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s):
+    cmd = super().__call__(time_s, angle_rad, velocity_rad_s, ref_angle_rad, ref_velocity_rad_s)
+    saturated = max(cmd.current_q_ma, cmd.current_h_ma) >= self._ceiling
+    estimate = self.predictor.angle_rad  # the observer's, corrected at this pulse
+    self.learning.record(time_s, 0.0 if saturated else ref_angle_rad - estimate)
+    return cmd

@@ -23,6 +23,7 @@
 Angles in deg (flexion, 0 = extension, MODEL.md section 1), forces in N.
 
 May use: :mod:`fesmj.plant.params`, :mod:`fesmj.twin.analytic`, :mod:`fesmj.state`,
+:mod:`fesmj.stimulator.devices`,
 :mod:`fesmj.loop.results`, :mod:`fesmj.stimulator`, :mod:`fesmj.validation.isometric`, numpy,
 scipy.
 """
@@ -39,9 +40,10 @@ from fesmj.loop.results import KneeState
 from fesmj.plant.params import FatigueParams, MuscleParams, PassiveMoment, PlantParams
 from fesmj.state import OMEGA
 from fesmj.stimulator import StimulationMode, StimulationParams, recruitment
+from fesmj.stimulator.devices import deliverable
 from fesmj.twin.analytic import rhs
 
-__all__ = ["Reach", "rest_angle_deg", "held_force_n", "reach", "SETTLE_S"]
+__all__ = ["Reach", "rest_angle_deg", "held_force_n", "largest_current_ma", "reach", "SETTLE_S"]
 
 #: How long the train of :func:`held_force_n` runs before its last period is averaged (s)
 #: [choice]: the force settles with a time constant of about 75 ms (D / U_c, MODEL.md section
@@ -134,19 +136,31 @@ def rest_angle_deg(params: PlantParams) -> float:
   return math.degrees(hi if _acceleration(0.5 * (lo + hi), params, 0.0, 0.0) > 0 else lo)
 
 
+def largest_current_ma(stim: StimulationParams) -> float:
+  """The largest current the stimulator delivers (mA): ``stim.max_current_ma`` below the
+  device's maximum and on its current grid (:func:`fesmj.stimulator.devices.deliverable`, as
+  the delivery stage rounds it), the setting itself on the ideal stimulator."""
+  device = stim.profile
+  if device is None:
+    return float(stim.max_current_ma)
+  ceiling = min(float(device.current_max_ma), float(stim.max_current_ma))
+  return deliverable(ceiling, ceiling, float(device.current_step_ma))[0]
+
+
 @functools.lru_cache(maxsize=64)
 def held_force_n(muscle: MuscleParams, stim: StimulationParams, timestep_s: float) -> float:
   """What ``muscle`` holds fully recruited (N; module docstring): the mean isometric force over
-  the last pulse period of a :data:`SETTLE_S` train at ``stim.max_current_ma``, unfatigued,
-  integrated at ``timestep_s`` (s)."""
+  the last pulse period of a :data:`SETTLE_S` train at the largest current the stimulator
+  delivers (:func:`largest_current_ma`), unfatigued, integrated at ``timestep_s`` (s)."""
+  current_ma = largest_current_ma(stim)
   if stim.mode is StimulationMode.ENVELOPE and not muscle.activation.pulse_driven:
     # The chemical input is +U_c while the current is on; at dL/dt = 0 the force settles where
     # its drive alpha F0 u - |u| F_c vanishes (MODEL.md section 4): alpha F0 exactly.
-    return recruitment(stim.max_current_ma, stim.pulse_width_us, stim) * muscle.max_force_n
+    return recruitment(current_ma, stim.pulse_width_us, stim) * muscle.max_force_n
   from fesmj.validation.isometric import isometric_force, train_inputs
   rested = dataclasses.replace(muscle, fatigue=FatigueParams())  # the muscle never tires
   duration_s = SETTLE_S + muscle.electromechanical_delay_s + stim.command_latency_s
-  u, alpha = train_inputs(stim, rested, current_ma=stim.max_current_ma,
+  u, alpha = train_inputs(stim, rested, current_ma=current_ma,
                           trains=[(0.0, duration_s)], duration_s=duration_s,
                           timestep_s=timestep_s)
   force, _ = isometric_force(rested, u, alpha, timestep_s)
@@ -170,5 +184,5 @@ def reach(params: PlantParams, stim: StimulationParams, timestep_s: float = 1e-4
   return Reach(rest_deg=rest, extension_deg=math.degrees(extension),
                flexion_deg=math.degrees(flexion), extension_by=extension_by,
                flexion_by=flexion_by, quadriceps_n=f_q, hamstrings_n=f_h,
-               current_ma=stim.max_current_ma, pulse_width_us=stim.pulse_width_us,
-               recruited=recruitment(stim.max_current_ma, stim.pulse_width_us, stim))
+               current_ma=largest_current_ma(stim), pulse_width_us=stim.pulse_width_us,
+               recruited=recruitment(largest_current_ma(stim), stim.pulse_width_us, stim))

@@ -183,11 +183,13 @@ def test_pid_closed_form_and_anti_windup():
 def test_reset_restarts_every_controller():
   from fesmj.scenarios.references import StepReference
   for name in controllers.CONTROLLERS:
-    settings = {"stride_period_s": 1.0} if name == "ilc" else {}  # ilc learns over a stride
+    # The stride learners learn over a stride.
+    settings = {"stride_period_s": 1.0} if name in ("ilc", "ilc_nmpc") else {}
     samples, period = 50, 1e-4
     extra = {}
-    if name == "nmpc":  # a solve per sample, at a period it can solve in, on a reference
-      settings, samples, period = {"period_s": 0.05}, 3, 0.05
+    if name in ("nmpc", "ilc_nmpc"):  # a solve per sample, at a period it can solve in
+      settings = {"period_s": 0.05, **settings}
+      samples, period = 3, 0.05
       extra = dict(reference=StepReference())
     ctrl = controllers.make_controller(name, settings, stim=STIM, **extra)
     inputs = [(k * period, 1.5 - 1e-3 * k, 0.1, 1.6, 0.0) for k in range(samples)]

@@ -242,3 +242,30 @@ def test_clinical_control_script_reports_the_runs_it_made(tmp_path):
   assert "ratio_to_limit" not in entry["metrics"] and not results["optimal_available"]
   rows = [e for e in results["runs"] if e["scenario"] == "gait"]
   assert len(clinical_control.table(results, "gait").splitlines()) == 2 + len(rows)
+
+
+def test_stride_learning_on_nmpc_moves_its_plans_reference_by_what_it_learnt():
+  # ilc_nmpc (controllers.ilc.ILCNMPC): after one stride with a constant error e (no bound
+  # reached), Delta = Q[gamma e] = gamma e (the filter of a constant is the constant), and
+  # every node of the NMPC's plan sees the reference shifted by it; what a pulse records is
+  # the reference minus the twin observer's angle.
+  from fesmj.scenarios.references import StepReference
+  ctrl = controllers.make_controller(
+      "ilc_nmpc", {"period_s": "0.05", "stride_period_s": "1.0", "learning_gain": "0.45",
+                   "forgetting": "0.7"},
+      stim=StimulationParams(), plant=PlantParams(), reference=StepReference())
+  assert ctrl.params.learning_gain == 0.45 and ctrl.params.forgetting == 0.7
+  base = ctrl._reference_deg(1.2)
+  for t in np.arange(0.0, 1.0, 0.01):
+    ctrl.learning.record(float(t), 0.02)
+  ctrl.learning.record(1.0, 0.0)  # a new stride: Delta_1 = 0.7 * 0 + 0.45 * 0.02
+  np.testing.assert_allclose(ctrl._reference_deg(1.2) - base, math.degrees(0.45 * 0.02),
+                             rtol=1e-12)
+  ctrl.reset()
+  assert np.array_equal(ctrl._reference_deg(1.2), base)
+  ctrl(1.0, 1.5, 0.0, 1.6, 0.0)
+  (tau, error), = ctrl.learning.samples
+  assert tau == pytest.approx(0.0) and error == pytest.approx(1.6 - ctrl.predictor.angle_rad)
+  with pytest.raises(InputError, match="ctrl.stride_period_s"):
+    controllers.make_controller("ilc_nmpc", {"period_s": "0.05"}, stim=StimulationParams(),
+                                plant=PlantParams(), reference=StepReference())

@@ -151,3 +151,29 @@ def test_reference_extremes_are_exact_for_steps_and_splines_and_dense_for_the_ga
   dense = np.arange(0.0, gait.duration_s, 1e-4)
   angles = np.degrees([gait(float(t))[0] for t in dense])
   assert abs(lo - angles.min()) < 1e-2 and abs(hi - angles.max()) < 1e-2
+
+
+def test_the_reach_is_held_at_the_current_the_device_delivers():
+  # 41 mA on the RehaStim 2's 2 mA grid is delivered as 40 mA (below the setting, on the grid):
+  # the reach reports and holds what is delivered; the ideal stimulator delivers 41 mA itself.
+  from fesmj.reach import largest_current_ma
+
+  def of(current, profile):
+    config = RunConfig.parse({"stim.max_current_ma": current}, preset="physio", profile=profile,
+                             controller="pid")
+    return config, reach(config.plant, config.stimulation)
+  config, on_grid = of("41", "clinical")
+  _, at_40 = of("40", "clinical")
+  assert largest_current_ma(config.stimulation) == 40.0
+  assert on_grid.current_ma == 40.0 and on_grid.recruited == at_40.recruited < 1.0
+  assert on_grid.quadriceps_n == at_40.quadriceps_n
+  ideal, off_grid = of("41", None)
+  assert largest_current_ma(ideal.stimulation) == 41.0 and off_grid.current_ma == 41.0
+
+
+def test_list_shows_the_preset_asked_for_under_a_profile(capsys):
+  # An explicit --preset wins over the profile's own (physio under clinical).
+  assert main(["list", "--reach", "--preset", "paper", "--profile", "clinical"]) == 0
+  assert "--preset paper, --profile clinical" in capsys.readouterr().out
+  assert main(["list", "--reach", "--profile", "clinical"]) == 0
+  assert "--preset physio, --profile clinical" in capsys.readouterr().out

@@ -11,8 +11,9 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(sub) -> None:
   lst = sub.add_parser("list", help="list body presets, scenarios and every --set key")
-  lst.add_argument("--preset", default="paper",
-                   help="show parameter values of this preset (a name or a preset file)")
+  lst.add_argument("--preset", default=None,
+                   help="show parameter values of this preset (a name or a preset file; "
+                        "default: the profile's, else paper)")
   lst.add_argument("--sources", action="store_true", help="print each parameter's full source")
   lst.add_argument("--controller", default=None, metavar="NAME",
                    help="list only this controller's ctrl.* keys (fesmj's, an installed one, or "
@@ -33,9 +34,10 @@ def run(args) -> int:
   from fesmj.config import RunConfig
   from fesmj.records import parameter_rows
   from fesmj.scenarios.open_loop import DEFAULT_SCENARIO, SCENARIOS
-  preset = args.preset if args.preset != "paper" or args.profile is None else None
-  config = RunConfig.parse({}, preset=preset, profile=args.profile)  # a bad --preset (name or
-  plant = config.load_plant()                       # file) fails before anything is printed
+  # An explicit --preset wins over the profile's (None: the profile's, else paper).
+  config = RunConfig.parse({}, preset=args.preset, profile=args.profile)  # a bad --preset (a
+  plant = config.load_plant()                       # name or file) fails before any print
+  shown_preset = args.preset if args.preset is not None else config.preset
   if args.reach:
     _list_reach(config, plant)
     return 0
@@ -57,12 +59,12 @@ def run(args) -> int:
   for name, s in SCENARIOS.items():
     mark = " (default)" if name == DEFAULT_SCENARIO else ""
     print(f"  {name:12s} {s.description}; {s.duration_s:g} s{mark}")
-  print(f"parameters (--set KEY=VALUE; values of preset {args.preset}):")
+  print(f"parameters (--set KEY=VALUE; values of preset {shown_preset}):")
   from fesmj.sensors import SensorParams
   rows = (parameter_rows(plant.params)
           + parameter_rows(config.stimulation, "stim.")
           + parameter_rows(SensorParams(), "sensor."))
-  set_by_preset = {key: src for key, _, src in _preset_of(args.preset).settings}
+  set_by_preset = {key: src for key, _, src in _preset_of(shown_preset).settings}
   for key, value, unit, source in rows:
     source = set_by_preset.get(key, source)  # the preset's setting carries its own source
     shown = f"{value:.6g}" if isinstance(value, float) else str(value)
