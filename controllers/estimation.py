@@ -1,6 +1,6 @@
 """A Kalman filter of what the twin gets wrong at the joint: its angle and velocity, a
-disturbance and three scales (the quadriceps' and the hamstrings' strength, the shank's
-inertia), estimated from the measured angle at every sample.
+disturbance and four scales (the quadriceps' and the hamstrings' strength, the shank's inertia
+and its mass), estimated from the measured angle at every sample.
 
 **Why.** A controller's twin is the nominal knee; a patient's muscles are weaker or stronger
 and the shank heavier (docs/physiology.md gives the spreads). A constant disturbance
@@ -85,7 +85,7 @@ SCALE_BOUNDS = (1.0 / 3.0, 3.0)
 #: The estimated parameters (d, s_q, s_h, c, s_g), after theta and omega in the filter's state.
 N_PARAMETERS = 5
 # The muscle states a strength scales (fesmj.state's names), and the packed plant's slots each
-# scale multiplies (a muscle's F0, K0 and K_s; the inertia).
+# scale multiplies (a muscle's F0, K0 and K_s; the inertia; the mass).
 _K_Q, _K_H = STATE_NAMES.index("k_q"), STATE_NAMES.index("k_h")
 _F_Q, _F_H = STATE_NAMES.index("F_q"), STATE_NAMES.index("F_h")
 _SCALED_SLOTS = ((1, (Q_MAX_FORCE, Q_MAX_STIFFNESS, Q_SERIES_STIFFNESS)),
@@ -97,7 +97,7 @@ class Estimator(enum.Enum):
   """What corrects the twin at each sample (``ctrl.estimator``)."""
 
   LUENBERGER = "luenberger"  # fixed gains on angle, velocity and disturbance (TwinPredictor)
-  KALMAN = "kalman"          # this module: angle, velocity, disturbance and three scales
+  KALMAN = "kalman"          # this module: angle, velocity, disturbance and four scales
 
 
 @documented
@@ -140,8 +140,14 @@ class KalmanParams:
 
 
 class JointKalman:
-  """The filter of the module docstring. ``state`` holds the error state's estimate of the
-  parameters p = (d rad/s^2, s_q -, s_h -, c -); :meth:`correct` is called once per sample."""
+  """The filter of the module docstring. ``parameters`` holds the estimate of p = (d rad/s^2,
+  s_q -, s_h -, c -, s_g -); :meth:`correct` is called once per sample.
+
+  The prior [choice]: the angle as uncertain as one measurement (the twin starts at the
+  measured angle), the velocity to 0.1 rad/s (it starts from rest), the disturbance to
+  ``disturbance_prior_rad_s2`` (5 rad/s^2: a few times the acceleration error of a shank 10 %
+  heavier than the model's at 45 deg on the physio knee, 0.62 N m over 0.33 kg m^2 = 1.9
+  rad/s^2), each scale to ``scale_prior``."""
 
   def __init__(self, params: KalmanParams, disturbance_prior_rad_s2: float = 5.0):
     self.params = params
@@ -157,9 +163,9 @@ class JointKalman:
 
   def correct(self, period_s: float, regressors: np.ndarray, residual_rad: float) -> np.ndarray:
     """Propagates the covariance over ``period_s`` with the sensitivities ``regressors``
-    (phi, 4, module docstring), updates it with the angle ``residual_rad`` (measured minus
-    twin) and returns the correction (7,) of (theta rad, omega rad/s, d, s_q, s_h, c, s_g); the
-    parameters are moved by it here (and clipped to :data:`SCALE_BOUNDS`)."""
+    (phi, N_PARAMETERS, module docstring), updates it with the angle ``residual_rad`` (measured
+    minus twin) and returns the correction (7,) of (theta rad, omega rad/s, d, s_q, s_h, c,
+    s_g); the parameters are moved by it here (and clipped to :data:`SCALE_BOUNDS`)."""
     t, p = float(period_s), self.params
     a = np.eye(2 + N_PARAMETERS)
     a[0, 1] = t

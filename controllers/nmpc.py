@@ -26,8 +26,8 @@ Estimation: the twin observer of ``implicit_smc`` (:class:`controllers.twin_pred
 TwinPredictor`: the exact twin, not the smoothed prediction model, driven by the commands sent
 as the loop delivers them and corrected by the measured angle's residual, gains
 :class:`~controllers.twin_predictor.ObserverParams`) gives the state each solve starts from,
-and with ``ctrl.disturbance_gain_per_s2`` > 0 its offset-free disturbance, which the plan's model
-then carries over the horizon (:attr:`fesmj.optimal.ShootingProblem.disturbance`).
+and its estimate of the model's error (by default the Kalman filter, :mod:`controllers.
+estimation`), which the plan's model carries over the horizon (``ShootingProblem.disturbance``).
 Where a solve's currents, rolled through the smoothed model from that state, predict a larger
 objective over the horizon than the warm start (the last plan shifted by a pulse) does, the warm
 start is kept: a solve stopped at its iteration limit can be worse than where it began

@@ -152,14 +152,6 @@ class ObserverParams(KalmanParams):
 
   def __post_init__(self):
     validate_fields(self)
-    if self.estimator is Estimator.KALMAN:
-      # The filter computes its own gains: a fixed gain set beside it would be ignored.
-      for field in ("observer_gain", "velocity_gain_per_s", "disturbance_gain_per_s2"):
-        value = getattr(self, field)
-        if value != getattr(ObserverParams, field):
-          raise InputError(f"ctrl.{field}", value,
-                           f"its default {getattr(ObserverParams, field):g} with ctrl.estimator "
-                           "kalman (the filter sets its own gains), or ctrl.estimator=luenberger")
 
 
 @functools.cache
@@ -185,7 +177,7 @@ class TwinPredictor:
       angular acceleration the twin adds to its own (:meth:`observe`); 0: none.
     kalman: with ``estimator`` kalman, the joint Kalman filter's settings
       (:class:`controllers.estimation.KalmanParams`): it corrects the twin instead of the
-      fixed gains, and scales its muscles' strengths and its inertia.
+      fixed gains, and scales its muscles' strengths, its inertia and its mass.
     measurement_age_s: how old the measured angle is when the controller reads it (s): the
       sensor's latency plus half its sample period; the residual compares the measurement with
       the twin's angle that long ago (stepped back along the twin's velocity).
@@ -250,7 +242,16 @@ class TwinPredictor:
   def observing(cls, plant: PlantParams, stim: StimulationParams, period_s: float,
                 gains: ObserverParams, budget_s: float = 0.0) -> "TwinPredictor":
     """The predictor with a controller's observer gains (:class:`ObserverParams`) and its
-    computation budget (s)."""
+    computation budget (s). Every controller that keeps a twin builds it here, so the gains
+    are checked here (each controller's record overrides ``__post_init__``): a fixed gain set
+    beside the Kalman filter, which computes its own, is refused rather than ignored."""
+    if gains.estimator is Estimator.KALMAN:
+      for field in ("observer_gain", "velocity_gain_per_s", "disturbance_gain_per_s2"):
+        value, default = getattr(gains, field), getattr(ObserverParams, field)
+        if value != default:
+          raise InputError(f"ctrl.{field}", value,
+                           f"its default {default:g} with ctrl.estimator kalman (the filter "
+                           "sets its own gains), or ctrl.estimator=luenberger")
     return cls(plant, stim, period_s, observer_gain=gains.observer_gain,
                velocity_gain_per_s=gains.velocity_gain_per_s,
                measurement_age_s=gains.measurement_age_s, budget_s=budget_s,

@@ -148,6 +148,26 @@ def test_estimator_settings_are_validated_and_the_filter_is_the_default():
   assert pred.estimate == (0.0, 1.0, 1.0, 1.0, 1.0) and pred.estimate_metrics() == {}
 
 
+@pytest.mark.parametrize("controller", ["implicit_smc", "ilc", "nmpc", "ilc_nmpc"])
+def test_a_fixed_gain_beside_the_filter_is_refused_by_every_twin_controller(controller):
+  # Each controller's parameter record has its own __post_init__; the check sits where every
+  # one of them builds its twin (TwinPredictor.observing), so none ignores the gain silently.
+  import controllers
+  from fesmj.errors import InputError
+  from fesmj.scenarios.references import StepReference
+  extra = {"implicit_smc": {}, "ilc": {"stride_period_s": "1.0"}, "nmpc": {"period_s": "0.05"},
+           "ilc_nmpc": {"period_s": "0.05", "stride_period_s": "1.0"}}[controller]
+  for field, value in (("observer_gain", "0.45"), ("velocity_gain_per_s", "2.5"),
+                       ("disturbance_gain_per_s2", "7")):
+    with pytest.raises(InputError, match=f"ctrl.{field}"):
+      controllers.make_controller(controller, {field: value, **extra}, stim=STIM,
+                                  plant=PlantParams(), reference=StepReference())
+  built = controllers.make_controller(controller, {"estimator": "luenberger",
+                                                   "observer_gain": "0.45", **extra},
+                                      stim=STIM, plant=PlantParams(), reference=StepReference())
+  assert built.predictor.observer_gain == 0.45 and built.predictor.kalman is None
+
+
 def test_joint_kalman_converges_to_known_parameters_on_a_double_integrator():
   # The filter's own model, simulated exactly: theta'' = phi(t) . p_true with p_true = (d,
   # s_q - 1, ...) as deviations, regressors that excite each parameter differently, the angle
